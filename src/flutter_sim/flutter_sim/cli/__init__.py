@@ -1,0 +1,1 @@
+"""Subcommands of ``scripts/flutter`` that need only the simulation layer."""
