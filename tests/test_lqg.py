@@ -1,0 +1,177 @@
+"""LQR, Kalman filter (filter vs predictor form), sampled-data compensator on synthetic plants."""
+import control
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from flutter_controller import lqg
+from flutter_sim.errors import InputError
+
+
+def flutter_like_plant(seed=3):
+    """A 6-state plant: one unstable oscillation (growth 0.05, frequency 0.7 per tau) as in
+    flutter, one damped oscillation, two stable real (aerodynamic lag) poles; random basis."""
+    rng = np.random.default_rng(seed)
+    blocks = [np.array([[0.05, 0.7], [-0.7, 0.05]]), np.array([[-0.1, 2.0], [-2.0, -0.1]]),
+              np.array([[-0.3]]), np.array([[-1.5]])]
+    modal = scipy.linalg.block_diag(*blocks)
+    basis = rng.normal(size=(6, 6)) + 3 * np.eye(6)
+    A = basis @ modal @ np.linalg.inv(basis)
+    B = rng.normal(size=(6, 1))
+    C = rng.normal(size=(3, 6))
+    return A, B, C
+
+
+def test_lqr_gain_solves_its_riccati_equation_and_stabilises():
+    A, B, _ = flutter_like_plant()
+    K, P = lqg.lqr_gain(A, B, 10.0, 1.0)
+    Q = 10.0 * np.eye(6)
+    residual = A.T @ P + P @ A - P @ B @ B.T @ P / 1.0 + Q
+    assert np.linalg.norm(residual) < 1e-9 * np.linalg.norm(Q)
+    np.testing.assert_allclose(K, B.T @ P / 1.0, rtol=1e-10, atol=1e-12)
+    assert np.max(np.linalg.eigvals(A - B @ K).real) < 0
+    assert np.max(np.linalg.eigvals(A).real) > 0
+
+
+def test_scalar_lqr_matches_the_closed_form():
+    a, b, q, r = 0.5, 2.0, 10.0, 1.0
+    # 2 a p - p^2 b^2 / r + q = 0, positive root.
+    p = (a * r + np.sqrt(a * a * r * r + b * b * q * r)) / b ** 2
+    K, P = lqg.lqr_gain([[a]], [[b]], q, r)
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert K[0, 0] == pytest.approx(b * p / r, rel=1e-12)
+
+
+def test_continuous_kalman_gain_matches_scipy_and_closed_form():
+    A, _, C = flutter_like_plant()
+    W, V = 0.7, np.diag([1e-3, 2e-3, 5e-4])
+    L, P = lqg.kalman_filter_gain(A, C, W, V)
+    P_ref = scipy.linalg.solve_continuous_are(A.T, C.T, W * np.eye(6), V)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(L, P_ref @ C.T @ np.linalg.inv(V), rtol=1e-8, atol=1e-10)
+    assert np.max(np.linalg.eigvals(A - L @ C).real) < 0
+    # Scalar Kalman-Bucy: 2 a p - p^2 c^2 / v + w = 0.
+    a, c, w, v = -0.2, 1.5, 3.0, 0.1
+    p = (a * v + np.sqrt(a * a * v * v + c * c * w * v)) / c ** 2
+    L1, P1 = lqg.kalman_filter_gain([[a]], [[c]], w, v)
+    assert P1[0, 0] == pytest.approx(p, rel=1e-12)
+    assert L1[0, 0] == pytest.approx(p * c / v, rel=1e-12)
+
+
+def test_discrete_gains_filter_and_predictor_form():
+    # Scalar: a-priori covariance from the closed-form DARE root, filter gain p c / (c^2 p + v),
+    # predictor gain a times that (what control.dlqe returns).
+    a, c, w, v = 1.05, 2.0, 0.3, 0.5
+    # p = a^2 p v / (c^2 p + v) + w  ->  c^2 p^2 + (v - a^2 v - w c^2) p - w v = 0
+    coeffs = [c * c, v - a * a * v - w * c * c, -w * v]
+    p = max(np.roots(coeffs).real)
+    M, Lp, P = lqg.discrete_kalman_gains(np.array([[a]]), np.array([[c]]), np.array([[w]]),
+                                         np.array([[v]]))
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert M[0, 0] == pytest.approx(p * c / (c * c * p + v), rel=1e-12)
+    assert Lp[0, 0] == pytest.approx(a * p * c / (c * c * p + v), rel=1e-12)
+
+    # Matrix case: iterate the time-varying covariance recursion to steady state (no Riccati
+    # solver) and compare; check the predictor gain against control.dlqe.
+    A, _, C = flutter_like_plant()
+    Ad = scipy.linalg.expm(0.1 * A)
+    Wd, Vd = 0.01 * np.eye(6), 1e-3 * np.eye(3)
+    M, Lp, P = lqg.discrete_kalman_gains(Ad, C, Wd, Vd)
+    P_iter = np.eye(6)
+    for _ in range(5000):
+        gain = P_iter @ C.T @ np.linalg.inv(C @ P_iter @ C.T + Vd)
+        P_iter = Ad @ (P_iter - gain @ C @ P_iter) @ Ad.T + Wd
+    np.testing.assert_allclose(P, P_iter, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(M, P_iter @ C.T @ np.linalg.inv(C @ P_iter @ C.T + Vd), rtol=1e-6)
+    L_dlqe, _, _ = control.dlqe(Ad, np.eye(6), C, Wd, Vd)
+    np.testing.assert_allclose(Lp, L_dlqe, rtol=1e-8, atol=1e-12)
+    assert not np.allclose(M, L_dlqe)
+
+
+def test_van_loan_discretisation_matches_quadrature():
+    A, B, _ = flutter_like_plant()
+    Q, R, W, dt = 10.0 * np.eye(6), np.array([[1.0]]), 0.5 * np.eye(6), 0.1
+    Ad, Bd, Qd, Rd, Nd, Wd = lqg.zoh_cost_and_noise(A, B, Q, R, W, dt)
+    np.testing.assert_allclose(Ad, scipy.linalg.expm(A * dt), rtol=1e-12)
+    Bd_ref = scipy.integrate.quad_vec(lambda s: scipy.linalg.expm(A * s) @ B, 0, dt)[0]
+    np.testing.assert_allclose(Bd, Bd_ref, rtol=1e-9, atol=1e-13)
+
+    def cost_integrand(s):
+        # x(s) = Phi x0 + Gamma u for held u; integrand of z' Q_aug z with z = [x0; u].
+        Phi = scipy.linalg.expm(A * s)
+        Gamma = scipy.integrate.quad_vec(lambda t: scipy.linalg.expm(A * t) @ B, 0, s)[0]
+        T = np.block([[Phi, Gamma], [np.zeros((1, 6)), np.eye(1)]])
+        return T.T @ scipy.linalg.block_diag(Q, R) @ T
+
+    ref = scipy.integrate.quad_vec(cost_integrand, 0, dt, epsabs=1e-12)[0]
+    np.testing.assert_allclose(Qd, ref[:6, :6], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(Nd, ref[:6, 6:], rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(Rd, ref[6:, 6:], rtol=1e-8)
+    Wd_ref = scipy.integrate.quad_vec(
+        lambda s: scipy.linalg.expm(A * s) @ W @ scipy.linalg.expm(A.T * s), 0, dt)[0]
+    np.testing.assert_allclose(Wd, Wd_ref, rtol=1e-9, atol=1e-13)
+
+
+def test_continuous_compensator_closed_loop_is_the_separation_of_regulator_and_filter():
+    A, B, C = flutter_like_plant()
+    design = lqg.design_lqg(A, B, C)
+    poles = np.sort_complex(np.linalg.eigvals(design.closed_loop_matrix()))
+    expected = np.sort_complex(np.concatenate([
+        np.linalg.eigvals(A - B @ design.lqr_gain),
+        np.linalg.eigvals(A - design.kalman_gain @ C)]))
+    np.testing.assert_allclose(poles, expected, atol=1e-8)
+    assert poles.real.max() < 0
+    sys = design.compensator()
+    assert sys.ninputs == 3 and sys.noutputs == 1 and sys.nstates == 6
+
+
+def discrete_pole_error(design, dt):
+    """Max distance of the sampled-data closed-loop poles from exp(lambda dt) of the
+    continuous closed-loop poles, matched by a linear assignment."""
+    from scipy.optimize import linear_sum_assignment
+    compensator = lqg.DiscreteCompensator(design, dt)
+    discrete = np.linalg.eigvals(compensator.closed_loop_matrix())
+    mapped = np.exp(np.linalg.eigvals(design.closed_loop_matrix()) * dt)
+    cost = np.abs(discrete[:, None] - mapped[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    return cost[rows, cols].max(), discrete
+
+
+def test_discrete_compensator_poles_converge_to_the_mapped_continuous_poles():
+    # The sampled-data optimum differs from the continuous one (the held input and the sampled
+    # measurements change the gains), so the discrete closed-loop poles are not exp(lambda dt)
+    # exactly; the distance must vanish faster than dt (about dt^2.5 here) as dt halves.
+    # Estimator poles kept below the Nyquist rate of the largest step (|lambda| ~ 8 < pi/0.1).
+    A, B, C = flutter_like_plant()
+    design = lqg.design_lqg(A, B, C, process_noise_intensity=1.0, measurement_noise_intensity=0.1)
+    errors = []
+    for dt in (0.1, 0.05, 0.025, 0.0125):
+        error, discrete = discrete_pole_error(design, dt)
+        assert np.abs(discrete).max() < 1
+        errors.append(error)
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all(ratios > 3.0), (errors, ratios)
+    assert errors[-1] < 2e-4
+
+
+def test_discrete_compensator_recursion_is_filter_form():
+    # The answer to y_0 from a zero prior estimate is -K_d M y_0: the measurement is used at once.
+    A, B, C = flutter_like_plant()
+    compensator = lqg.DiscreteCompensator(lqg.design_lqg(A, B, C), 0.1)
+    y0 = np.array([0.01, -0.02, 0.005])
+    u0 = compensator.update(y0)
+    assert u0 == pytest.approx((-compensator.lqr_gain @ compensator.filter_gain @ y0).item())
+    assert u0 != 0.0
+    compensator.reset()
+    assert compensator.update(y0) == pytest.approx(u0)
+
+
+def test_bad_weights_and_intensities_raise_input_error():
+    A, B, C = flutter_like_plant()
+    with pytest.raises(InputError, match="state weight"):
+        lqg.lqr_gain(A, B, -1.0)
+    with pytest.raises(InputError, match="measurement noise intensity"):
+        lqg.design_lqg(A, B, C, measurement_noise_intensity=np.ones(4))
+    with pytest.raises(InputError, match="semi-definite"):
+        lqg.design_lqg(A, B, C, process_noise_intensity=-1.0)
