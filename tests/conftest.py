@@ -14,3 +14,41 @@ for path in (os.path.join(ROOT, "src", "flutter_sim"), os.path.join(ROOT, "src",
 for path in glob.glob(os.path.join(ROOT, "ros_ws", "install", "flutter_msgs", "lib", "python3*", "site-packages")):
     if path not in sys.path:
         sys.path.append(path)
+
+import subprocess  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def ros_env():
+    """Environment for ROS child processes on a domain leased for this test alone."""
+    from flutter_sim.ros_runtime import isolated_domain, ros_environment
+
+    with isolated_domain() as domain_id:
+        yield ros_environment(domain_id, root=ROOT)
+
+
+@pytest.fixture
+def spawn():
+    """``spawn(args, env=..., **popen_kwargs) -> Popen``: children killed and reaped at teardown.
+
+    stdout and stderr are pipes (text) unless given; children never outlive the test.
+    """
+    children = []
+
+    def start(args, **kwargs):
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+        kwargs.setdefault("text", True)
+        child = subprocess.Popen(args, **kwargs)
+        children.append(child)
+        return child
+
+    try:
+        yield start
+    finally:
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+            child.communicate()

@@ -1,0 +1,403 @@
+"""ROS 2 runtime helpers: isolated DDS domains, child-process environments, node main loop.
+
+This module imports without ROS; only :func:`run_node` imports rclpy.
+
+Isolation
+    Every process the project starts runs on a per-run ``ROS_DOMAIN_ID`` with
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, so concurrent runs on one machine never see each
+    other and nothing is reachable from outside it. A run *leases* a domain id: an exclusive,
+    non-blocking ``flock`` on ``<lock dir>/domain-<id>.lock`` held for the run's lifetime. The
+    kernel drops the lock when the holder dies, so a killed run never leaves a stale lease.
+    Children get ``FLUTTER_ROS_DOMAIN_ID`` in their environment (see :func:`ros_environment`);
+    a process that finds it reuses its parent's domain instead of leasing a new one, so a whole
+    process tree shares one domain.
+
+Environment
+    :func:`ros_environment` is the single source of truth for a child's environment (paths of
+    the source packages, the built workspace and the venv's ROS libraries); ``scripts/flutter``
+    goes through ``python -m flutter_sim.ros_runtime`` to get the same one.
+
+Node main loop
+    :func:`run_node` is the small ``main()`` of the ros2/examples nodes, with explicit SIGTERM
+    handling; see its docstring for what was measured.
+"""
+import contextlib
+import errno
+import fcntl
+import glob
+import os
+import random
+import signal
+import sys
+import tempfile
+from dataclasses import dataclass
+
+from flutter_sim.errors import InputError
+
+#: Domain ids a run may lease. 0 (everyone's default) is excluded; 101 is the highest id for
+#: which Fast DDS's default port mapping stays clear of the ephemeral port range on Linux.
+DOMAIN_IDS = range(1, 102)
+#: Set in children's environments: the domain the parent leased (the parent holds the lock).
+INHERITED_DOMAIN_VARIABLE = "FLUTTER_ROS_DOMAIN_ID"
+#: Overrides the directory of the domain lock files (default: ``<tmp>/flutter_ros_domains``).
+LOCK_DIR_VARIABLE = "FLUTTER_DOMAIN_LOCK_DIR"
+#: Overrides the project root (default: derived from this file's location in the source tree).
+ROOT_VARIABLE = "FLUTTER_ROOT"
+RMW_IMPLEMENTATION = "rmw_fastrtps_cpp"
+
+
+@dataclass(frozen=True)
+class ProjectPaths:
+    """Locations of the project's parts on disk, derived from the project root.
+
+    Attributes
+    ----------
+    root : str
+        The checkout (holds ``src/``, ``ros_ws/``, ``.venv/``).
+    venv : str
+        The project virtual environment ``<root>/.venv``.
+    venv_python : str
+        Its interpreter.
+    workspace_install : str
+        colcon's install space ``<root>/ros_ws/install``.
+    flutter_msgs_prefix : str
+        Install prefix of the built interface package.
+    source_packages : tuple of str
+        The ament_python package directories put on ``PYTHONPATH`` (imported from source, so
+        edits need no rebuild).
+    """
+
+    root: str
+
+    @property
+    def venv(self):
+        return os.path.join(self.root, ".venv")
+
+    @property
+    def venv_python(self):
+        return os.path.join(self.venv, "bin", "python")
+
+    @property
+    def workspace_install(self):
+        return os.path.join(self.root, "ros_ws", "install")
+
+    @property
+    def flutter_msgs_prefix(self):
+        return os.path.join(self.workspace_install, "flutter_msgs")
+
+    @property
+    def source_packages(self):
+        return tuple(os.path.join(self.root, "src", name) for name in ("flutter_sim", "flutter_controller"))
+
+    def venv_site_packages(self):
+        """Site-packages directories of the venv (one, or none if the venv is missing)."""
+        return sorted(glob.glob(os.path.join(self.venv, "lib", "python3*", "site-packages")))
+
+    def flutter_msgs_site_packages(self):
+        """Site-packages directories of the built flutter_msgs (none if not built)."""
+        return sorted(glob.glob(os.path.join(self.flutter_msgs_prefix, "lib", "python3*", "site-packages")))
+
+    def ros_library_dirs(self):
+        """Shared-library directories the ROS wheels and the built workspace need.
+
+        The wheels keep their libraries in ``site-packages/ros_*.libs`` and ``<venv>/lib``
+        (what the ``ros_wheels_bootstrapper`` .pth adds before re-executing the interpreter);
+        the generated flutter_msgs libraries have no RPATH.
+        """
+        dirs = [os.path.join(self.flutter_msgs_prefix, "lib"), os.path.join(self.venv, "lib")]
+        for site in self.venv_site_packages():
+            dirs.extend(sorted(glob.glob(os.path.join(site, "ros_*.libs"))))
+        return dirs
+
+    def ament_prefixes(self):
+        """Every install prefix colcon built, then the venv (where the ROS wheels install)."""
+        built = sorted(
+            path for path in glob.glob(os.path.join(self.workspace_install, "*"))
+            if os.path.isdir(os.path.join(path, "share"))
+        )
+        return built + [self.venv]
+
+
+def project_paths(root=None):
+    """The :class:`ProjectPaths` of `root`, ``$FLUTTER_ROOT``, or this source checkout."""
+    if root is None:
+        root = os.environ.get(ROOT_VARIABLE)
+    if root is None:
+        # <root>/src/flutter_sim/flutter_sim/ros_runtime.py
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    return ProjectPaths(os.path.abspath(root))
+
+
+def _prepend(paths, existing):
+    parts = list(paths) + [p for p in (existing or "").split(os.pathsep) if p and p not in paths]
+    return os.pathsep.join(parts)
+
+
+def ros_environment(domain_id, base_env=None, root=None):
+    """The complete environment for a child process of the project.
+
+    Parameters
+    ----------
+    domain_id : int
+        ROS domain id of the run, in :data:`DOMAIN_IDS`, normally from :func:`isolated_domain`.
+    base_env : mapping, optional
+        Environment to extend (default ``os.environ``); it is not modified.
+    root : str, optional
+        Project root (default :func:`project_paths`'s).
+
+    Returns
+    -------
+    dict
+        `base_env` plus: ``PYTHONPATH`` (source packages, built flutter_msgs),
+        ``LD_LIBRARY_PATH`` (built libraries, ROS wheel libraries), ``AMENT_PREFIX_PATH``,
+        ``PATH`` (venv first), ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+        ``RMW_IMPLEMENTATION``, :data:`INHERITED_DOMAIN_VARIABLE`; ``ROS_STATIC_PEERS`` removed.
+        ``_ROS_WHEELS_BOOTSTRAP_COMPLETE=1`` is set because ``LD_LIBRARY_PATH`` already holds
+        what the wheels' bootstrapper would add, which saves the child its re-exec.
+    """
+    domain_id = _checked_domain_id(domain_id, "domain_id")
+    paths = project_paths(root)
+    env = dict(os.environ if base_env is None else base_env)
+    env["PYTHONPATH"] = _prepend(list(paths.source_packages) + paths.flutter_msgs_site_packages(), env.get("PYTHONPATH"))
+    env["LD_LIBRARY_PATH"] = _prepend(paths.ros_library_dirs(), env.get("LD_LIBRARY_PATH"))
+    env["AMENT_PREFIX_PATH"] = _prepend(paths.ament_prefixes(), env.get("AMENT_PREFIX_PATH"))
+    env["PATH"] = _prepend([os.path.join(paths.venv, "bin")], env.get("PATH"))
+    env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] = "1"
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env[INHERITED_DOMAIN_VARIABLE] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["RMW_IMPLEMENTATION"] = RMW_IMPLEMENTATION
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def _checked_domain_id(value, what):
+    try:
+        domain_id = int(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be an integer ROS domain id, got {value!r}") from None
+    if domain_id not in DOMAIN_IDS:
+        raise InputError(f"{what} must be in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}, got {domain_id}")
+    return domain_id
+
+
+def lock_directory():
+    """Directory of the domain lock files, shared by every project process on the machine."""
+    path = os.environ.get(LOCK_DIR_VARIABLE) or os.path.join(tempfile.gettempdir(), "flutter_ros_domains")
+    os.makedirs(path, exist_ok=True)
+    with contextlib.suppress(PermissionError):
+        os.chmod(path, 0o1777)  # other users' runs must be able to lock here too
+    return path
+
+
+class DomainLease:
+    """An exclusive hold on one ROS domain id for the lifetime of a run.
+
+    Attributes
+    ----------
+    domain_id : int
+        The leased id.
+    inherited : bool
+        True if the id came from the parent (``FLUTTER_ROS_DOMAIN_ID``); the parent holds the
+        lock then, and :meth:`release` does nothing.
+    """
+
+    def __init__(self, domain_id, lock_fd=None):
+        self.domain_id = domain_id
+        self._lock_fd = lock_fd
+        self.inherited = lock_fd is None
+
+    def keep_across_exec(self):
+        """Let the lock survive ``os.exec*`` of this process (flock belongs to the open file)."""
+        if self._lock_fd is not None:
+            os.set_inheritable(self._lock_fd, True)
+
+    def release(self):
+        """Give the domain id back (closing the lock file drops the flock)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.release()
+
+
+def lease_domain(environ=None):
+    """Lease a ROS domain id that no other running project process uses.
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        Where to look for an inherited domain (default ``os.environ``).
+
+    Returns
+    -------
+    DomainLease
+        The parent's domain if :data:`INHERITED_DOMAIN_VARIABLE` is set, else a free id of
+        :data:`DOMAIN_IDS` (tried from a random start, to spread concurrent runs).
+
+    Raises
+    ------
+    InputError
+        If the inherited id is invalid, or every id is leased.
+    """
+    environ = os.environ if environ is None else environ
+    inherited = environ.get(INHERITED_DOMAIN_VARIABLE)
+    if inherited:
+        return DomainLease(_checked_domain_id(inherited, INHERITED_DOMAIN_VARIABLE))
+    directory = lock_directory()
+    ids = list(DOMAIN_IDS)
+    start = random.randrange(len(ids))
+    for domain_id in ids[start:] + ids[:start]:
+        fd = os.open(os.path.join(directory, f"domain-{domain_id}.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                continue
+            raise
+        return DomainLease(domain_id, fd)
+    raise InputError(f"all ROS domain ids {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} are leased by running "
+                     f"project processes (lock files in {directory})")
+
+
+@contextlib.contextmanager
+def isolated_domain():
+    """Context manager: lease a domain id (see :func:`lease_domain`), yield it, release it.
+
+    Examples
+    --------
+    >>> with isolated_domain() as domain_id:                      # doctest: +SKIP
+    ...     subprocess.run(cmd, env=ros_environment(domain_id))
+    """
+    with lease_domain() as lease:
+        yield lease.domain_id
+
+
+class ShutdownRequested(Exception):
+    """Raised by a node (from any callback) to end :func:`run_node`'s spin on purpose.
+
+    Parameters
+    ----------
+    exit_status : int, optional
+        Process exit status :func:`run_node` returns (default 0).
+    reason : str, optional
+        Logged at info level.
+    """
+
+    def __init__(self, exit_status=0, reason=""):
+        super().__init__(reason)
+        self.exit_status = int(exit_status)
+        self.reason = reason
+
+
+class _TerminationSignal(BaseException):
+    """SIGINT or SIGTERM arrived (a BaseException, so node code's ``except Exception`` lets it by)."""
+
+
+def run_node(node_factory, argv=None):
+    """Run one node until a signal, an external shutdown, or the node itself ends it.
+
+    The ``main()`` of every project node: ``def main(): sys.exit(run_node(PlantNode))``.
+
+    Parameters
+    ----------
+    node_factory : callable
+        Called as ``node_factory(args)`` after ``rclpy.init``, with `args` the command-line
+        arguments left after removing ROS arguments and the program name (list of str); returns
+        an ``rclpy.node.Node``. It may build heavy models; signals interrupt it too.
+    argv : list of str, optional
+        Full command line, program name first (default ``sys.argv``).
+
+    Returns
+    -------
+    int
+        Exit status: 0 after SIGINT, SIGTERM or an external ``rclpy`` shutdown;
+        ``ShutdownRequested.exit_status`` when the node raised it; 2 (message on stderr) when
+        the factory or a callback raised :class:`~flutter_sim.errors.InputError`.
+
+    Notes
+    -----
+    Measured with rclpy 7.1.6 (Jazzy wheels), SingleThreadedExecutor, idle and busy nodes:
+    ``rclpy.init`` installs rclpy's own SIGINT and SIGTERM handlers
+    (``SignalHandlerOptions.ALL``, the default for the default context). They wake the
+    executor's wait and then chain to the Python handler that was installed before them:
+    SIGINT raised ``KeyboardInterrupt`` out of ``spin``; SIGTERM shut the context down, so
+    ``spin`` raised ``ExternalShutdownException`` or simply returned; the process exited in
+    ~0.15 s. Those handlers exist only from ``rclpy.init`` on, and a signal during imports or
+    node construction (the plant may build a model for seconds) would kill the process with
+    status -15 or a ``KeyboardInterrupt`` traceback. So this function first installs one
+    Python handler for both signals that raises :class:`_TerminationSignal`, then calls
+    ``rclpy.init`` (whose handlers chain to it); a second signal during clean-up is ignored.
+    Node modules should therefore call ``run_node`` before heavy imports.
+    """
+    stopping = False
+
+    def on_signal(signum, frame):
+        if not stopping:
+            raise _TerminationSignal(signum)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        import rclpy
+        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+        from rclpy.utilities import remove_ros_args
+
+        argv = list(sys.argv if argv is None else argv)
+        rclpy.init(args=argv)
+        try:
+            node = node_factory(remove_ros_args(argv)[1:])
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            executor.spin()
+            return 0
+        except ShutdownRequested as request:
+            stopping = True
+            if request.reason and node is not None:
+                node.get_logger().info(f"shutdown requested: {request.reason}")
+            return request.exit_status
+        except ExternalShutdownException:
+            return 0
+        except InputError as exc:
+            stopping = True
+            print(f"{os.path.basename(argv[0]) if argv else 'node'}: error: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            stopping = True
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    except _TerminationSignal:
+        return 0
+    finally:
+        stopping = True
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _exec_in_project_environment(command):
+    """``python -m flutter_sim.ros_runtime COMMAND...``: exec COMMAND on a leased domain.
+
+    The lease's lock file stays open across the exec, so the command holds the domain for its
+    whole life; this is how ``scripts/flutter`` starts the CLI.
+    """
+    if not command:
+        print("usage: python -m flutter_sim.ros_runtime COMMAND [ARG...]", file=sys.stderr)
+        return 2
+    try:
+        lease = lease_domain()
+        env = ros_environment(lease.domain_id)
+    except InputError as exc:
+        print(f"flutter: error: {exc}", file=sys.stderr)
+        return 2
+    lease.keep_across_exec()
+    os.execvpe(command[0], command, env)
+
+
+if __name__ == "__main__":
+    sys.exit(_exec_in_project_environment(sys.argv[1:]))
