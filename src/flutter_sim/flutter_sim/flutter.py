@@ -93,12 +93,16 @@ class RootLocus:
     mode_names: tuple
 
 
-def _dominant_dof_names(shapes):
-    """Unique DOF name per mode from |displacement part| of its eigenvector, (n_modes, n_dof)."""
+def _dominant_dof_names(shapes, labels=None):
+    """Unique DOF name per mode from |displacement part| of its eigenvector, (n_modes, n_dof).
+
+    ``labels`` name the DOFs (default: plunge, pitch, flap for three, ``dof<i>`` otherwise).
+    """
     weights = np.abs(shapes) / np.linalg.norm(shapes, axis=1, keepdims=True)
     rows, cols = linear_sum_assignment(-weights)
     names = [None] * len(shapes)
-    labels = DOF_NAMES if shapes.shape[1] == len(DOF_NAMES) else [f"dof{i}" for i in range(shapes.shape[1])]
+    if labels is None:
+        labels = DOF_NAMES if shapes.shape[1] == len(DOF_NAMES) else [f"dof{i}" for i in range(shapes.shape[1])]
     for r, c in zip(rows, cols):
         names[r] = labels[c]
     return tuple(names)
