@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from flutter_sim.errors import InputError
+from flutter_sim.plant import process_noise_covariance
 
 DEFAULT_STATE_WEIGHT = 10.0
 DEFAULT_CONTROL_WEIGHT = 1.0
@@ -179,11 +180,7 @@ def zoh_cost_and_noise(A, B, Q, R, W, dt):
     Q_disc = Phi.T @ E[:size, size:]
     Q_disc = 0.5 * (Q_disc + Q_disc.T)
     Ad, Bd = Phi[:n, :n], Phi[:n, n:]
-    noise = np.zeros((2 * n, 2 * n))
-    noise[:n, :n], noise[:n, n:], noise[n:, n:] = -A, W, A.T
-    F = scipy.linalg.expm(noise * dt)
-    Wd = F[n:, n:].T @ F[:n, n:]
-    Wd = 0.5 * (Wd + Wd.T)
+    Wd = process_noise_covariance(A, W, dt)
     return Ad, Bd, Q_disc[:n, :n], Q_disc[n:, n:], Q_disc[:n, n:], Wd
 
 
