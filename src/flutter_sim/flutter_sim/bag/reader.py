@@ -1,0 +1,439 @@
+"""Streaming reader of ROS 2 MCAP bags: a rosbag2 directory or a single ``.mcap`` file.
+
+Messages are decoded with the schemas stored in the bag (``ros2msg`` text, CDR payloads), so
+no message package has to be built. The file is read front to back with
+``mcap.stream_reader.StreamReader`` (no seeking, no summary needed), one chunk in memory at a
+time; a file cut short (a recording that died, a copy that stopped) is read up to its last
+intact record and the loss is reported in :class:`ReadReport`.
+"""
+import array
+import os
+from dataclasses import dataclass, field
+from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+import yaml
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_ros2.decoder import DecoderFactory
+
+from flutter_sim.errors import InputError
+from flutter_sim.bag.cdr import compile_decoder_extractor, compile_fast_extractor, message_leaves
+
+try:
+    from zstandard import ZstdError
+except ImportError:  # zstandard is a dependency of mcap's zstd support; without it no zstd bag reads
+    ZstdError = McapError
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# A corrupt length field must not make the reader allocate gigabytes.
+RECORD_SIZE_LIMIT_BYTES = 1 << 30
+# Names of the MCAP Metadata record holding the scenario's parameters (flat string map).
+SCENARIO_METADATA_NAMES = ("scenario", "flutter_scenario")
+
+
+class _ExactFile:
+    """File wrapper whose short reads raise ``EndOfFile``, so a cut record is never parsed."""
+
+    def __init__(self, handle):
+        self._handle = handle
+
+    def read(self, size: int) -> bytes:
+        data = self._handle.read(size)
+        if len(data) < size:
+            raise EndOfFile()
+        return data
+
+    def tell(self) -> int:
+        return self._handle.tell()
+
+
+@dataclass
+class ReadReport:
+    """What one pass over a bag read, and what it could not.
+
+    Attributes
+    ----------
+    file_bytes : int
+        Total size of the MCAP file(s).
+    intact_bytes : int
+        Bytes up to the end of the last intact record.
+    chunks_read : int
+        Chunk records decoded.
+    messages_read : int
+        Message records read (all topics).
+    truncated : bool
+        The file ended (or broke) before its footer.
+    broken_record : str
+        What was cut or unreadable (e.g. ``"chunk"``), empty when intact.
+    data_complete : bool
+        The data section ended properly (DataEnd seen): only the summary was lost.
+    expected_messages : int or None
+        Message count recorded in ``metadata.yaml``, when the bag directory has one.
+    """
+
+    file_bytes: int = 0
+    intact_bytes: int = 0
+    chunks_read: int = 0
+    messages_read: int = 0
+    truncated: bool = False
+    broken_record: str = ""
+    data_complete: bool = False
+    expected_messages: Optional[int] = None
+
+    @property
+    def lost_bytes(self) -> int:
+        """Bytes after the last intact record (0 for an intact bag)."""
+        return self.file_bytes - self.intact_bytes
+
+    @property
+    def lost_messages(self) -> Optional[int]:
+        """Messages announced by metadata.yaml but not read, None when unknown."""
+        if self.expected_messages is None:
+            return 0 if not self.truncated or self.data_complete else None
+        return max(self.expected_messages - self.messages_read, 0)
+
+    def warning(self) -> Optional[str]:
+        """One-line description of the loss, None when the bag was read completely."""
+        if not self.truncated:
+            return None
+        if self.data_complete:
+            return (f"bag is truncated in its summary section: all {self.messages_read} messages "
+                    f"intact, lost the last {self.lost_bytes} bytes (index only)")
+        lost = self.lost_messages
+        lost_text = (f"{lost} of {self.expected_messages} messages (per metadata.yaml)"
+                     if lost is not None else "an unknown number of messages")
+        what = f"a cut {self.broken_record} record and everything after it" if self.broken_record else "the rest"
+        return (f"bag is truncated: read {self.chunks_read} intact chunks, {self.messages_read} messages "
+                f"({self.intact_bytes} of {self.file_bytes} bytes); lost the last {self.lost_bytes} "
+                f"bytes ({what}), {lost_text}")
+
+
+@dataclass
+class ChannelInfo:
+    """One topic of the bag as declared by its Channel and Schema records."""
+
+    topic: str
+    type_name: str
+    message_encoding: str
+    schema_encoding: str
+    metadata: Dict[str, str]
+    schema: Optional[Schema] = field(default=None, repr=False)
+
+
+class Columns:
+    """Growable typed columns of one topic, chosen by the first value of each field.
+
+    Numbers go to ``array.array`` (int64 or float64), strings to a list, primitive arrays to
+    one flat float64 array plus per-message lengths, so memory grows by the numbers only.
+    """
+
+    def __init__(self, fields: Sequence[str]):
+        self.fields = list(fields)
+        self.log_time_ns = array.array("q")
+        self.publish_time_ns = array.array("q")
+        self._stores: List[Optional[object]] = [None] * len(self.fields)
+        self._lengths: Dict[int, array.array] = {}
+
+    def append(self, log_time_ns: int, publish_time_ns: int, values: tuple):
+        self.log_time_ns.append(log_time_ns)
+        self.publish_time_ns.append(publish_time_ns)
+        for index, value in enumerate(values):
+            store = self._stores[index]
+            if store is None:
+                store = self._stores[index] = self._new_store(index, value)
+            if index in self._lengths:
+                self._lengths[index].append(len(value))
+                store.extend(value)
+            else:
+                store.append(value)
+
+    def _new_store(self, index: int, value):
+        if isinstance(value, tuple):
+            self._lengths[index] = array.array("q")
+            if value and isinstance(value[0], str):
+                return []
+            return array.array("d")
+        if isinstance(value, bool) or isinstance(value, int):
+            return array.array("q")
+        if isinstance(value, float):
+            return array.array("d")
+        return []
+
+    def __len__(self) -> int:
+        return len(self.log_time_ns)
+
+    def column(self, name: str) -> np.ndarray:
+        """One field as an array, shape (n,); a primitive array field as (n, max_length),
+        NaN-padded; ``log_time_ns``/``publish_time_ns`` as int64."""
+        if name in ("log_time_ns", "publish_time_ns"):
+            return np.frombuffer(getattr(self, name), dtype=np.int64).copy() if len(self) else np.zeros(0, np.int64)
+        index = self.fields.index(name)
+        store = self._stores[index]
+        if store is None:
+            return np.zeros(0)
+        if index in self._lengths:
+            lengths = np.asarray(self._lengths[index], dtype=np.int64)
+            width = int(lengths.max()) if lengths.size else 0
+            if isinstance(store, list):
+                return np.array([None] * 0)
+            flat = np.asarray(store, dtype=float)
+            out = np.full((len(lengths), width), np.nan)
+            starts = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+            for k in range(width):
+                has = lengths > k
+                out[has, k] = flat[starts[has] + k]
+            return out
+        if isinstance(store, array.array):
+            return np.asarray(store, dtype=np.int64 if store.typecode == "q" else float)
+        return np.asarray(store, dtype=object)
+
+    def as_dict(self) -> Dict[str, np.ndarray]:
+        """Every column by name, times first."""
+        out = {"log_time_ns": self.column("log_time_ns"), "publish_time_ns": self.column("publish_time_ns")}
+        for name in self.fields:
+            out[name] = self.column(name)
+        return out
+
+
+def _resolve_files(path: str) -> Tuple[List[str], dict]:
+    """MCAP files and parsed metadata.yaml of a bag path (directory or .mcap file)."""
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such bag (neither a bag directory nor an .mcap file)")
+    if os.path.isfile(path):
+        return [path], {}
+    metadata = {}
+    metadata_path = os.path.join(path, "metadata.yaml")
+    if os.path.isfile(metadata_path):
+        try:
+            with open(metadata_path) as handle:
+                loaded = yaml.safe_load(handle) or {}
+        except yaml.YAMLError as exc:
+            raise InputError(f"{metadata_path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        metadata = loaded.get("rosbag2_bagfile_information", {}) if isinstance(loaded, dict) else {}
+    names = metadata.get("relative_file_paths") or sorted(
+        name for name in os.listdir(path) if name.endswith(".mcap"))
+    files = [os.path.join(path, name) for name in names]
+    if not files:
+        raise InputError(f"{path}: bag directory holds no .mcap file")
+    for file_path in files:
+        if not os.path.isfile(file_path):
+            raise InputError(f"{file_path}: listed in metadata.yaml but missing")
+    return files, metadata
+
+
+class Bag:
+    """A ROS 2 MCAP bag opened for streaming passes.
+
+    Parameters
+    ----------
+    path : str
+        A rosbag2 bag directory (``metadata.yaml`` + ``.mcap``) or one ``.mcap`` file.
+
+    Raises
+    ------
+    InputError
+        Missing path, a directory without MCAP files, a file that is not MCAP.
+    """
+
+    def __init__(self, path: str):
+        self.path = path
+        self.files, self.bag_metadata = _resolve_files(path)
+        for file_path in self.files:
+            with open(file_path, "rb") as handle:
+                magic = handle.read(len(MCAP_MAGIC))
+            if magic != MCAP_MAGIC:
+                raise InputError(f"{file_path}: not an MCAP file (bad magic bytes)")
+        self.channels: Dict[int, ChannelInfo] = {}
+        self.metadata: Dict[str, Dict[str, str]] = {}
+        self.profile = ""
+        self.report = ReadReport()
+        self._factory = DecoderFactory()
+
+    @property
+    def name(self) -> str:
+        """Short name for tables and legends."""
+        return os.path.basename(os.path.normpath(self.path))
+
+    def scenario_parameters(self) -> Dict[str, str]:
+        """The scenario's stored parameters: the ``scenario`` (or ``flutter_scenario``) Metadata record, else the
+        ``custom_data`` of metadata.yaml (available after a pass)."""
+        for name in SCENARIO_METADATA_NAMES:
+            if name in self.metadata:
+                return dict(self.metadata[name])
+        custom = self.bag_metadata.get("custom_data") or {}
+        return {str(key): str(value) for key, value in custom.items()}
+
+    def _expected_messages(self) -> Optional[int]:
+        count = self.bag_metadata.get("message_count")
+        return int(count) if isinstance(count, int) else None
+
+    def messages(self, progress: Optional[Callable[[int], None]] = None) -> Iterator[Tuple[ChannelInfo, Message]]:
+        """Stream every message record with its channel, in file order.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with the number of bytes consumed since the previous call.
+
+        Yields
+        ------
+        (ChannelInfo, mcap.records.Message)
+
+        Notes
+        -----
+        After the pass, :attr:`report` says what was read and lost, :attr:`channels` and
+        :attr:`metadata` hold what the bag declared.
+        """
+        self.report = report = ReadReport(expected_messages=self._expected_messages())
+        schemas: Dict[int, Schema] = {}
+        for file_path in self.files:
+            report.file_bytes += os.path.getsize(file_path)
+        for file_path in self.files:
+            with open(file_path, "rb") as handle:
+                yield from self._file_messages(handle, schemas, report, progress)
+            if report.truncated:
+                # A later file cannot be trusted to continue where this one broke off.
+                break
+
+    def _file_messages(self, handle, schemas, report: ReadReport, progress):
+        reader = StreamReader(_ExactFile(handle), emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT_BYTES)
+        base = report.intact_bytes
+        last = 0
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    # Validating the chunk CRC catches a chunk cut inside an uncompressed body.
+                    inner = breakup_chunk(record, validate_crc=True)
+                    report.chunks_read += 1
+                else:
+                    inner = (record,)
+                for item in inner:
+                    if isinstance(item, Message):
+                        channel = self.channels.get(item.channel_id)
+                        if channel is None:
+                            raise InputError(f"{handle.name}: message on undeclared channel id {item.channel_id}")
+                        report.messages_read += 1
+                        yield channel, item
+                    elif isinstance(item, Schema):
+                        schemas[item.id] = item
+                    elif isinstance(item, Channel):
+                        schema = schemas.get(item.schema_id)
+                        self.channels[item.id] = ChannelInfo(
+                            topic=item.topic, type_name=schema.name if schema else "",
+                            message_encoding=item.message_encoding,
+                            schema_encoding=schema.encoding if schema else "",
+                            metadata=dict(item.metadata), schema=schema)
+                    elif isinstance(item, Metadata):
+                        self.metadata[item.name] = dict(item.metadata)
+                    elif isinstance(item, Header):
+                        self.profile = item.profile
+                    elif isinstance(item, DataEnd):
+                        report.data_complete = True
+                position = handle.tell()
+                report.intact_bytes = base + position
+                if progress is not None:
+                    progress(position - last)
+                last = position
+                if isinstance(record, Footer):
+                    # The closing magic follows the footer.
+                    report.intact_bytes = base + min(position + len(MCAP_MAGIC), os.path.getsize(handle.name))
+                    return
+        except (EndOfFile, InvalidMagic, McapError, ZstdError, ValueError):
+            report.truncated = True
+            # The first byte after the last intact record is the opcode of the broken one.
+            handle.seek(report.intact_bytes - base)
+            opcode = handle.read(1)
+            try:
+                report.broken_record = Opcode(opcode[0]).name.lower().replace("_", " ") if opcode else ""
+            except ValueError:
+                report.broken_record = "unknown"
+
+    def columns(self, spec: Mapping[str, Sequence[str]],
+                progress: Optional[Callable[[int], None]] = None,
+                fast: bool = True) -> Dict[str, Columns]:
+        """Read chosen leaf fields of chosen topics in one streaming pass.
+
+        Parameters
+        ----------
+        spec : mapping topic -> sequence of str
+            Dotted leaf paths per topic (e.g. ``{"/flutter/measurement": ["step", "plunge"]}``).
+            Topics absent from the bag give empty columns; unknown fields raise InputError.
+        progress : callable, optional
+            Byte-progress callback, as in :meth:`messages`.
+        fast : bool
+            Use the struct fast path where the schema allows it (else mcap_ros2's decoder).
+
+        Returns
+        -------
+        dict topic -> Columns
+        """
+        out = {topic: Columns(fields) for topic, fields in spec.items()}
+        extractors: Dict[int, Callable[[bytes], tuple]] = {}
+        for channel, message in self.messages(progress):
+            target = out.get(channel.topic)
+            if target is None:
+                continue
+            extract = extractors.get(message.channel_id)
+            if extract is None:
+                extract = extractors[message.channel_id] = self.extractor(channel, target.fields, fast)
+            target.append(message.log_time, message.publish_time, self.decode(extract, channel, message.data))
+        return out
+
+    def decode(self, extract: Callable[[bytes], tuple], channel: ChannelInfo, data: bytes) -> tuple:
+        """Apply an extractor; a payload that does not decode is an InputError naming the topic."""
+        try:
+            return extract(data)
+        except Exception as exc:
+            raise InputError(f"{self.path}: cannot decode a {channel.type_name} message on "
+                             f"{channel.topic} ({type(exc).__name__}: {exc})") from None
+
+    def extractor(self, channel: ChannelInfo, fields: Sequence[str], fast: bool = True) -> Callable[[bytes], tuple]:
+        """Extractor of leaf ``fields`` for one channel, from the bag's schema.
+
+        Parameters
+        ----------
+        channel : ChannelInfo
+        fields : sequence of str
+            Dotted leaf paths.
+        fast : bool
+            Prefer the struct fast path (:mod:`flutter_sim.bag.cdr`) when the schema allows it.
+        """
+        schema = channel.schema
+        if schema is None or channel.message_encoding != "cdr" or schema.encoding != "ros2msg":
+            raise InputError(f"{self.path}: topic {channel.topic} is not CDR with a ros2msg schema "
+                             f"(message encoding {channel.message_encoding!r}, schema "
+                             f"{schema.encoding if schema else 'missing'!r})")
+        text = schema.data.decode()
+        try:
+            leaves = {leaf.path for leaf in message_leaves(schema.name, text)}
+        except Exception as exc:
+            raise InputError(f"{self.path}: cannot parse the schema of {schema.name} ({exc})") from None
+        missing = [name for name in fields if name not in leaves]
+        if missing:
+            raise InputError(f"{self.path}: {channel.topic} ({schema.name}) has no field "
+                             f"{', '.join(missing)}")
+        extract = compile_fast_extractor(schema.name, text, fields) if fast else None
+        if extract is None:
+            extract = compile_decoder_extractor(schema, fields, self._factory)
+        return extract
+
+    def leaves(self, topic: str) -> List[str]:
+        """Decodable leaf fields of a topic's message type, [] for a non-ros2msg channel.
+
+        Available once a pass has read the topic's Channel record.
+        """
+        for channel in self.channels.values():
+            if channel.topic != topic:
+                continue
+            schema = channel.schema
+            if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+                return []
+            try:
+                leaves = message_leaves(schema.name, schema.data.decode())
+            except Exception as exc:
+                raise InputError(f"{self.path}: cannot parse the schema of {schema.name} ({exc})") from None
+            return [leaf.path for leaf in leaves if leaf.kind != "unsupported"]
+        raise InputError(f"{self.path}: no topic {topic}")
