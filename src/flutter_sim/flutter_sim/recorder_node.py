@@ -1,0 +1,126 @@
+"""Recorder node: writes the loop's topics into a rosbag2-layout MCAP bag as they arrive.
+
+It subscribes with ``raw=True`` to every recorded topic of :mod:`flutter_sim.topics` and
+hands the CDR bytes, the receive time (log time) and the source timestamp (publish time) of
+rclpy's ``MessageInfo`` to :class:`flutter_sim.recording.BagWriter`. A channel is added when
+its first message arrives, with the QoS its publishers actually offer (from the ROS graph).
+
+The bag is finalized when the node is destroyed (SIGINT, SIGTERM) and at the scenario's end:
+after the plant's ``end`` event the node waits, at most ``end_grace_s``, until it holds as many
+measurements, states and commands as the event's detail says were sent, then exits.
+
+ROS parameters: ``bag`` (directory to create, required), ``custom_data_json`` (JSON object of
+scenario parameters stored in the bag), ``chunk_bytes``, ``flush_period_s`` (a chunk is closed
+at least this often, so a kill loses little even on slow topics), ``end_grace_s``.
+
+Run: ``python -m flutter_sim.recorder_node --ros-args -p bag:=bags/run``.
+"""
+import sys
+
+from flutter_sim.ros_runtime import ShutdownRequested, run_node
+
+
+def parse_event_detail(detail):
+    """``"steps=3 missed_steps=0"`` -> ``{"steps": "3", "missed_steps": "0"}``."""
+    pairs = (item.split("=", 1) for item in detail.split() if "=" in item)
+    return {key: value for key, value in pairs}
+
+
+def make_recorder_node(args):
+    """Build the recorder node (rclpy imported here, after ``run_node`` set up signals)."""
+    import json
+
+    from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
+
+    from flutter_sim import topics
+    from flutter_sim.errors import InputError
+    from flutter_sim.recording import DEFAULT_CHUNK_BYTES, BagWriter
+
+    # Expected count per topic after the end event, from the event's key=value detail.
+    end_detail_keys = {
+        topics.MEASUREMENT.name: "measurements",
+        topics.STATE.name: "states",
+        topics.FLAP_COMMAND.name: "commands_received",
+    }
+
+    class RecorderNode(Node):
+        def __init__(self):
+            super().__init__("flutter_recorder")
+            bag_dir = self.declare_parameter("bag", "").value
+            custom_json = self.declare_parameter("custom_data_json", "{}").value
+            chunk_bytes = self.declare_parameter("chunk_bytes", DEFAULT_CHUNK_BYTES).value
+            flush_period_s = self.declare_parameter("flush_period_s", 1.0).value
+            self.end_grace_s = self.declare_parameter("end_grace_s", 2.0).value
+            if not bag_dir:
+                raise InputError("recorder: parameter 'bag' (bag directory to create) is required")
+            try:
+                custom_data = json.loads(custom_json)
+            except json.JSONDecodeError as exc:
+                raise InputError(f"recorder: custom_data_json is not JSON: {exc}") from None
+            if not isinstance(custom_data, dict):
+                raise InputError("recorder: custom_data_json must be a JSON object")
+            self.bag = BagWriter(bag_dir, custom_data=custom_data, chunk_bytes=chunk_bytes)
+            self.event_class = topics.EVENTS.message_class()
+            self.expected = None
+            self.end_deadline_ns = None
+            self._subscriptions = [
+                self.create_subscription(
+                    topic.message_class(),
+                    topic.name,
+                    self._make_callback(topic),
+                    topic.qos.with_depth(10000).to_rclpy(),
+                    raw=True,
+                )
+                for topic in topics.RECORDED
+            ]
+            self.create_timer(flush_period_s, self.bag.flush)
+            self.get_logger().info(f"recording into {self.bag.path}")
+
+        def _make_callback(self, topic):
+            def on_message(data, info):
+                if not self.bag.has_topic(topic.name):
+                    self.bag.add_topic(topic.name, topic.type_name, self._offered_qos(topic))
+                self.bag.write(topic.name, data, info["received_timestamp"], info["source_timestamp"])
+                if topic is topics.EVENTS:
+                    self._on_event(deserialize_message(data, self.event_class))
+
+            return on_message
+
+        def _offered_qos(self, topic):
+            # What rosbag2 records: the QoS of the publishers as the graph reports them.
+            from flutter_sim.topics import rclpy_qos_to_rosbag2
+
+            offered = [rclpy_qos_to_rosbag2(info.qos_profile)
+                       for info in self.get_publishers_info_by_topic(topic.name)]
+            return offered or [topic.qos.to_rosbag2()]
+
+        def _on_event(self, event):
+            if event.kind != topics.EVENT_END:
+                return
+            detail = parse_event_detail(event.detail)
+            self.expected = {name: int(detail.get(key, 0)) for name, key in end_detail_keys.items()}
+            self.end_deadline_ns = self.get_clock().now().nanoseconds + int(self.end_grace_s * 1e9)
+            self.create_timer(0.01, self._check_complete)
+
+        def _check_complete(self):
+            counts = {name: self.bag.topic_message_count(name) for name in self.expected}
+            complete = all(counts[name] >= self.expected[name] for name in self.expected)
+            if complete or self.get_clock().now().nanoseconds > self.end_deadline_ns:
+                missing = {name: self.expected[name] - counts[name]
+                           for name in self.expected if counts[name] < self.expected[name]}
+                raise ShutdownRequested(0, "scenario ended" + (f"; missing {missing}" if missing else ""))
+
+        def destroy_node(self):
+            self.bag.close()
+            super().destroy_node()
+
+    return RecorderNode()
+
+
+def main():
+    sys.exit(run_node(make_recorder_node))
+
+
+if __name__ == "__main__":
+    main()
