@@ -1,0 +1,145 @@
+"""Summary numbers of a response time history (paper Fig. 15/16): peaks, settling, growth.
+
+One implementation used by the offline simulation and by the bag tools.
+
+Definitions
+-----------
+- Settling time of a signal: the earliest time after which |signal| stays within 5 % of its peak
+  |signal|; None when it leaves that band during the last 10 % of the record (a growing
+  oscillation that happens to pass zero at the end is not settled). The
+  response's settling time is the latest over plunge, pitch and flap.
+- Growth rate [1/s]: least-squares slope of log |pitch| at its local maxima (an exponential
+  envelope e^{sigma t}; positive when diverging). Only maxima from the largest one on are used
+  when there are at least three, so an initial rise does not bias a decay rate.
+"""
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+
+from .errors import InputError
+
+SETTLING_FRACTION = 0.05
+# Settled means inside the band at least over this final fraction of the record.
+SETTLED_TAIL_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class ResponseMetrics:
+    """Summary of one response.
+
+    Attributes
+    ----------
+    max_flap_deg, max_flap_command_deg : float
+        max |beta|, max |beta_c| [deg].
+    peak_pitch_deg : float
+        max |alpha| [deg].
+    peak_plunge : float
+        max |h/b|.
+    settling_time_s : float or None
+        Latest 5 % settling time over h, alpha, beta, from the first sample [s]; None if any
+        is not settled by the end.
+    growth_rate_per_s : float or None
+        Exponential growth rate of the |alpha| peaks [1/s] (negative: decaying).
+    diverging : bool
+        Not settled and the growth rate is positive.
+    """
+
+    max_flap_deg: float
+    max_flap_command_deg: float
+    peak_pitch_deg: float
+    peak_plunge: float
+    settling_time_s: Optional[float]
+    growth_rate_per_s: Optional[float]
+    diverging: bool
+
+    def as_dict(self):
+        return asdict(self)
+
+
+def settling_time(time_s, signal, fraction=SETTLING_FRACTION):
+    """Earliest time after which |signal| <= fraction * max|signal|.
+
+    None when that time falls in the last ``SETTLED_TAIL_FRACTION`` of the record.
+
+    Parameters
+    ----------
+    time_s, signal : (n,) arrays
+    fraction : float
+
+    Returns
+    -------
+    float or None
+        Seconds from ``time_s[0]``; 0 for an identically zero signal.
+    """
+    magnitude = np.abs(signal)
+    peak = magnitude.max()
+    if peak == 0.0:
+        return 0.0
+    outside = np.nonzero(magnitude > fraction * peak)[0]
+    settled_at = time_s[min(outside[-1] + 1, len(signal) - 1)]
+    if settled_at > time_s[-1] - SETTLED_TAIL_FRACTION * (time_s[-1] - time_s[0]):
+        return None
+    return float(settled_at - time_s[0])
+
+
+def growth_rate(time_s, signal):
+    """Slope of log |signal| over its local maxima of |signal| [1/time unit] (None if < 3).
+
+    Maxima are taken after the largest |signal| when the signal decays, so an initial rise
+    does not bias the decay rate.
+    """
+    magnitude = np.abs(signal)
+    interior = (magnitude[1:-1] > magnitude[:-2]) & (magnitude[1:-1] >= magnitude[2:])
+    peaks = np.nonzero(interior)[0] + 1
+    peaks = peaks[magnitude[peaks] > 0]
+    start = int(np.argmax(magnitude))
+    after_peak = peaks[peaks >= start]
+    if len(after_peak) >= 3:
+        peaks = after_peak
+    if len(peaks) < 3:
+        return None
+    slope, _ = np.polyfit(time_s[peaks], np.log(magnitude[peaks]), 1)
+    return float(slope)
+
+
+def response_metrics(time_s, plunge, pitch, flap, flap_command):
+    """Peaks, settling time and growth rate of one response.
+
+    Parameters
+    ----------
+    time_s : (n,) array
+        Sample times [s], increasing.
+    plunge : (n,) array
+        h/b.
+    pitch, flap, flap_command : (n,) arrays
+        alpha, beta, beta_c [rad].
+
+    Returns
+    -------
+    ResponseMetrics
+    """
+    time_s = np.asarray(time_s, dtype=float)
+    signals = [np.asarray(s, dtype=float) for s in (plunge, pitch, flap, flap_command)]
+    if time_s.ndim != 1 or len(time_s) < 2:
+        raise InputError("response metrics need a time history of at least 2 samples")
+    for name, s in zip(("plunge", "pitch", "flap", "flap_command"), signals):
+        if s.shape != time_s.shape:
+            raise InputError(f"{name} has {s.size} samples, time has {time_s.size}")
+        if not np.all(np.isfinite(s)):
+            raise InputError(f"{name} contains non-finite values")
+    if not np.all(np.diff(time_s) > 0):
+        raise InputError("time must be strictly increasing")
+    plunge, pitch, flap, flap_command = signals
+    settling = [settling_time(time_s, s) for s in (plunge, pitch, flap)]
+    settled = all(t is not None for t in settling)
+    rate = growth_rate(time_s, pitch)
+    return ResponseMetrics(
+        max_flap_deg=float(np.degrees(np.abs(flap).max())),
+        max_flap_command_deg=float(np.degrees(np.abs(flap_command).max())),
+        peak_pitch_deg=float(np.degrees(np.abs(pitch).max())),
+        peak_plunge=float(np.abs(plunge).max()),
+        settling_time_s=max(settling) if settled else None,
+        growth_rate_per_s=rate,
+        diverging=bool(not settled and rate is not None and rate > 0),
+    )
