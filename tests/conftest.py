@@ -52,3 +52,19 @@ def spawn():
             if child.poll() is None:
                 child.kill()
             child.communicate()
+
+
+
+def smoke_command(role, label, count=3):
+    """Command line of one side of ``flutter smoke`` printing JSON records."""
+    return [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "flutter_controller.cli", "smoke", "--json",
+            "--label", label, "--count", str(count), "--timeout", "20", "--role", role]
+
+
+def smoke_records(child, timeout_s=40):
+    """Wait for a smoke role process; return its JSON records. Fails on a non-zero exit."""
+    import json
+
+    out, err = child.communicate(timeout=timeout_s)
+    assert child.returncode == 0, f"smoke role exited {child.returncode}: {err}"
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]

@@ -9,11 +9,13 @@ import time
 
 import pytest
 
+from conftest import smoke_command, smoke_records
 from flutter_sim.errors import InputError
 from flutter_sim.ros_runtime import (
     DOMAIN_IDS,
     INHERITED_DOMAIN_VARIABLE,
     LOCK_DIR_VARIABLE,
+    isolated_domain,
     lease_domain,
     project_paths,
     ros_environment,
@@ -178,3 +180,21 @@ def test_bad_input_in_node_is_one_line_exit_2(ros_env):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert done.stderr.strip() == "test_spinner: error: scenario.yaml: speed_ratio must be positive, got -1"
+
+
+def test_concurrent_runs_on_different_domains_do_not_cross_talk(ros_env, spawn):
+    # Both runs use the same topics at the same time; only the domain keeps them apart.
+    with isolated_domain() as other_domain:
+        assert other_domain != int(ros_env["ROS_DOMAIN_ID"])
+        runs = {"run-a": ros_env, "run-b": ros_environment(other_domain, root=ROOT)}
+        subscribers = {}
+        for label, env in runs.items():
+            subscribers[label] = spawn(smoke_command("subscriber", label), env=env)
+        publishers = [spawn(smoke_command("publisher", label), env=env) for label, env in runs.items()]
+        for label, subscriber in subscribers.items():
+            records = smoke_records(subscriber)
+            assert len(records) == 3 * 4
+            frames = {record["fields"]["header"]["frame_id"] for record in records}
+            assert frames == {f"{label}/section"}
+        for publisher in publishers:
+            smoke_records(publisher)
