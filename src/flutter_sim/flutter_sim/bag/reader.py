@@ -20,7 +20,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from flutter_sim.errors import InputError
-from flutter_sim.bag.cdr import compile_decoder_extractor, compile_fast_extractor, message_leaves
+from flutter_sim.bag.cdr import Leaf, compile_decoder_extractor, compile_fast_extractor, message_leaves
 
 try:
     from zstandard import ZstdError
@@ -123,75 +123,90 @@ class ChannelInfo:
     schema: Optional[Schema] = field(default=None, repr=False)
 
 
-class Columns:
-    """Growable typed columns of one topic, chosen by the first value of each field.
+_INTEGER_TYPES = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
 
-    Numbers go to ``array.array`` (int64 or float64), strings to a list, primitive arrays to
-    one flat float64 array plus per-message lengths, so memory grows by the numbers only.
+
+class Columns:
+    """Growable typed columns of chosen leaf fields of one topic.
+
+    Numbers go to ``array.array`` (int64 for integer and bool types, float64 otherwise),
+    strings to a list, primitive arrays to one flat float64 array plus per-message lengths,
+    string arrays to one ``;``-joined string per message: memory grows by the values only.
+
+    Parameters
+    ----------
+    fields : sequence of str
+        Dotted leaf paths.
+    leaves : sequence of Leaf, optional
+        The message's leaves (types of the fields); without them (a topic absent from the
+        bag) every column is empty.
     """
 
-    def __init__(self, fields: Sequence[str]):
+    def __init__(self, fields: Sequence[str], leaves: Sequence[Leaf] = ()):
         self.fields = list(fields)
         self.log_time_ns = array.array("q")
         self.publish_time_ns = array.array("q")
-        self._stores: List[Optional[object]] = [None] * len(self.fields)
+        by_path = {leaf.path: leaf for leaf in leaves}
+        self._kinds: List[str] = []
+        self._stores: List[object] = []
         self._lengths: Dict[int, array.array] = {}
+        for index, name in enumerate(self.fields):
+            leaf = by_path.get(name)
+            if leaf is None or leaf.kind == "string" or (leaf.kind == "array" and leaf.type_name == "string"):
+                kind = "text" if leaf is not None and leaf.kind == "array" else "string"
+                self._stores.append([])
+            elif leaf.kind == "array":
+                kind = "array"
+                self._stores.append(array.array("d"))
+                self._lengths[index] = array.array("q")
+            else:
+                kind = "integer" if leaf.type_name in _INTEGER_TYPES else "float"
+                self._stores.append(array.array("q" if kind == "integer" else "d"))
+            self._kinds.append(kind)
 
     def append(self, log_time_ns: int, publish_time_ns: int, values: tuple):
+        """Add one message's values (in field order) with its record times."""
         self.log_time_ns.append(log_time_ns)
         self.publish_time_ns.append(publish_time_ns)
         for index, value in enumerate(values):
-            store = self._stores[index]
-            if store is None:
-                store = self._stores[index] = self._new_store(index, value)
-            if index in self._lengths:
+            kind = self._kinds[index]
+            if kind == "array":
                 self._lengths[index].append(len(value))
-                store.extend(value)
+                self._stores[index].extend(value)
+            elif kind == "text":
+                self._stores[index].append(";".join(value))
             else:
-                store.append(value)
-
-    def _new_store(self, index: int, value):
-        if isinstance(value, tuple):
-            self._lengths[index] = array.array("q")
-            if value and isinstance(value[0], str):
-                return []
-            return array.array("d")
-        if isinstance(value, bool) or isinstance(value, int):
-            return array.array("q")
-        if isinstance(value, float):
-            return array.array("d")
-        return []
+                self._stores[index].append(value)
 
     def __len__(self) -> int:
         return len(self.log_time_ns)
 
     def column(self, name: str) -> np.ndarray:
-        """One field as an array, shape (n,); a primitive array field as (n, max_length),
-        NaN-padded; ``log_time_ns``/``publish_time_ns`` as int64."""
+        """One field as an array of shape (n,); a primitive-array field as (n, max length),
+        NaN-padded; ``log_time_ns``/``publish_time_ns`` as int64; strings as object arrays."""
         if name in ("log_time_ns", "publish_time_ns"):
-            return np.frombuffer(getattr(self, name), dtype=np.int64).copy() if len(self) else np.zeros(0, np.int64)
+            return np.array(getattr(self, name), dtype=np.int64)
         index = self.fields.index(name)
         store = self._stores[index]
-        if store is None:
-            return np.zeros(0)
-        if index in self._lengths:
+        kind = self._kinds[index]
+        if kind == "array":
             lengths = np.asarray(self._lengths[index], dtype=np.int64)
             width = int(lengths.max()) if lengths.size else 0
-            if isinstance(store, list):
-                return np.array([None] * 0)
             flat = np.asarray(store, dtype=float)
-            out = np.full((len(lengths), width), np.nan)
-            starts = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+            out = np.full((lengths.size, width), np.nan)
+            starts = np.cumsum(lengths) - lengths
             for k in range(width):
                 has = lengths > k
                 out[has, k] = flat[starts[has] + k]
             return out
-        if isinstance(store, array.array):
-            return np.asarray(store, dtype=np.int64 if store.typecode == "q" else float)
+        if kind == "integer":
+            return np.asarray(store, dtype=np.int64)
+        if kind == "float":
+            return np.asarray(store, dtype=float)
         return np.asarray(store, dtype=object)
 
     def as_dict(self) -> Dict[str, np.ndarray]:
-        """Every column by name, times first."""
+        """Every column by name, record times first."""
         out = {"log_time_ns": self.column("log_time_ns"), "publish_time_ns": self.column("publish_time_ns")}
         for name in self.fields:
             out[name] = self.column(name)
@@ -370,16 +385,21 @@ class Bag:
         -------
         dict topic -> Columns
         """
-        out = {topic: Columns(fields) for topic, fields in spec.items()}
-        extractors: Dict[int, Callable[[bytes], tuple]] = {}
+        out: Dict[str, Columns] = {}
+        extractors: Dict[int, Optional[Callable[[bytes], tuple]]] = {}
         for channel, message in self.messages(progress):
-            target = out.get(channel.topic)
-            if target is None:
-                continue
-            extract = extractors.get(message.channel_id)
-            if extract is None:
-                extract = extractors[message.channel_id] = self.extractor(channel, target.fields, fast)
-            target.append(message.log_time, message.publish_time, self.decode(extract, channel, message.data))
+            cid = message.channel_id
+            if cid not in extractors:
+                fields = spec.get(channel.topic)
+                extractors[cid] = None if fields is None else self.extractor(channel, fields, fast)
+                if fields is not None and channel.topic not in out:
+                    out[channel.topic] = Columns(fields, self.leaf_types(channel))
+            extract = extractors[cid]
+            if extract is not None:
+                out[channel.topic].append(message.log_time, message.publish_time,
+                                          self.decode(extract, channel, message.data))
+        for topic, fields in spec.items():
+            out.setdefault(topic, Columns(fields))
         return out
 
     def decode(self, extract: Callable[[bytes], tuple], channel: ChannelInfo, data: bytes) -> tuple:
@@ -406,34 +426,34 @@ class Bag:
             raise InputError(f"{self.path}: topic {channel.topic} is not CDR with a ros2msg schema "
                              f"(message encoding {channel.message_encoding!r}, schema "
                              f"{schema.encoding if schema else 'missing'!r})")
-        text = schema.data.decode()
-        try:
-            leaves = {leaf.path for leaf in message_leaves(schema.name, text)}
-        except Exception as exc:
-            raise InputError(f"{self.path}: cannot parse the schema of {schema.name} ({exc})") from None
+        leaves = {leaf.path for leaf in self.leaf_types(channel)}
         missing = [name for name in fields if name not in leaves]
         if missing:
             raise InputError(f"{self.path}: {channel.topic} ({schema.name}) has no field "
                              f"{', '.join(missing)}")
+        text = schema.data.decode()
         extract = compile_fast_extractor(schema.name, text, fields) if fast else None
         if extract is None:
             extract = compile_decoder_extractor(schema, fields, self._factory)
         return extract
 
+    def leaf_types(self, channel: ChannelInfo) -> List[Leaf]:
+        """Decodable leaves of a channel's message type, [] when it is not CDR/ros2msg."""
+        schema = channel.schema
+        if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+            return []
+        try:
+            leaves = message_leaves(schema.name, schema.data.decode())
+        except Exception as exc:
+            raise InputError(f"{self.path}: cannot parse the schema of {schema.name} ({exc})") from None
+        return [leaf for leaf in leaves if leaf.kind != "unsupported"]
+
     def leaves(self, topic: str) -> List[str]:
-        """Decodable leaf fields of a topic's message type, [] for a non-ros2msg channel.
+        """Decodable leaf paths of a topic's message type, [] for a non-ros2msg channel.
 
         Available once a pass has read the topic's Channel record.
         """
         for channel in self.channels.values():
-            if channel.topic != topic:
-                continue
-            schema = channel.schema
-            if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
-                return []
-            try:
-                leaves = message_leaves(schema.name, schema.data.decode())
-            except Exception as exc:
-                raise InputError(f"{self.path}: cannot parse the schema of {schema.name} ({exc})") from None
-            return [leaf.path for leaf in leaves if leaf.kind != "unsupported"]
+            if channel.topic == topic:
+                return [leaf.path for leaf in self.leaf_types(channel)]
         raise InputError(f"{self.path}: no topic {topic}")

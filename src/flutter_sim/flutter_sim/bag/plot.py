@@ -1,0 +1,64 @@
+"""``bag plot``: time histories of h/b, alpha, beta, beta_c (paper Fig. 15/16 style), PNG."""
+import os
+from typing import Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (backend first)
+import numpy as np  # noqa: E402
+
+from flutter_sim.errors import InputError  # noqa: E402
+from flutter_sim.bag.loop import LoopSeries  # noqa: E402
+
+# (label, attribute, scale): h/b as is, angles in degrees, as in the paper's figures.
+PANELS = (
+    (r"$h/b$", "plunge", 1.0),
+    (r"$\alpha$ [deg]", "pitch", np.degrees(1.0)),
+    (r"$\beta$ [deg]", "flap", np.degrees(1.0)),
+    (r"$\beta_c$ [deg]", "flap_command", np.degrees(1.0)),
+)
+LINE_STYLES = ("-", "--", "-.", ":")
+
+
+def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Sequence[str]] = None,
+                   title: Optional[str] = None) -> str:
+    """Write stacked time histories of one or more runs to a PNG.
+
+    Parameters
+    ----------
+    series : sequence of LoopSeries
+        Runs to overlay (e.g. open loop and closed loop at the same speed).
+    path : str
+        Output ``.png`` path; its directory is created.
+    labels : sequence of str, optional
+        Legend entries, default the bag names.
+    title : str, optional
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    if not path.lower().endswith(".png"):
+        raise InputError(f"{path}: plot output must be a .png file")
+    labels = list(labels) if labels is not None else [s.name for s in series]
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    figure, axes = plt.subplots(len(PANELS), 1, sharex=True, figsize=(7.0, 8.0))
+    for index, (run, label) in enumerate(zip(series, labels)):
+        style = LINE_STYLES[index % len(LINE_STYLES)]
+        for axis, (_, attribute, scale) in zip(axes, PANELS):
+            axis.plot(run.time_s, getattr(run, attribute) * scale, style, linewidth=1.0, label=label)
+    for axis, (ylabel, _, _) in zip(axes, PANELS):
+        axis.set_ylabel(ylabel)
+        axis.grid(True, linewidth=0.3)
+    axes[-1].set_xlabel("t [s]")
+    if len(series) > 1:
+        axes[0].legend(loc="upper right", fontsize="small")
+    if title:
+        axes[0].set_title(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path

@@ -1,0 +1,135 @@
+"""``flutter bag``: inspect recorded ROS 2 MCAP bags (info, metrics, plot, export, compare).
+
+BAG is a rosbag2 bag directory or an ``.mcap`` file. Messages are decoded with the schemas
+stored in the bag. A truncated bag is read up to its last intact record with a warning on
+stderr (exit 0); a missing path, a non-MCAP file or a bag without the loop's topics is a
+one-line error (exit 2).
+"""
+import json
+import os
+import sys
+
+from tqdm import tqdm
+
+from flutter_sim.bag.compare import compare_series
+from flutter_sim.bag.export import EXPORT_FORMATS, export_bag
+from flutter_sim.bag.info import bag_info, format_info
+from flutter_sim.bag.loop import read_loop
+from flutter_sim.bag.metrics import format_metrics_table, series_metrics
+from flutter_sim.bag.plot import plot_histories
+from flutter_sim.bag.reader import Bag
+
+HELP = "inspect recorded bags: info, metrics, plot, export, compare"
+
+
+def _bag_arguments(parser, many=True):
+    parser.add_argument("bags", metavar="BAG", nargs="+" if many else None,
+                        help="bag directory (metadata.yaml + .mcap) or .mcap file")
+    parser.add_argument("--decoder", choices=("fast", "mcap_ros2"), default="fast",
+                        help="payload decoding: struct fast path from the bag's schema (default) "
+                             "or mcap_ros2's generic decoder")
+
+
+def add_arguments(parser):
+    sub = parser.add_subparsers(dest="bag_command", metavar="SUBCOMMAND", parser_class=type(parser))
+    sub.required = True
+    info = sub.add_parser("info", help="topics, types, counts, rates, duration, step gaps, scenario parameters")
+    _bag_arguments(info)
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    metrics = sub.add_parser("metrics", help="max |beta|, |beta_c|, settling time or growth rate, peaks, "
+                                             "missed steps, command latency p50/p99")
+    _bag_arguments(metrics)
+    metrics.add_argument("--json", action="store_true", help="machine-readable output")
+    plot = sub.add_parser("plot", help="time histories of h/b, alpha, beta, beta_c to PNG (overlay for several bags)")
+    _bag_arguments(plot)
+    plot.add_argument("-o", "--output", required=True, help="output .png path")
+    plot.add_argument("--label", action="append", help="legend entry per bag (repeat), default the bag names")
+    plot.add_argument("--title", help="figure title")
+    export = sub.add_parser("export", help="CSV or NumPy .npz per topic, one column per field")
+    _bag_arguments(export, many=False)
+    export.add_argument("-o", "--output", required=True, help="output directory")
+    export.add_argument("--format", choices=EXPORT_FORMATS, default="csv", help="file format (default csv)")
+    export.add_argument("--topic", action="append", help="topic to export (repeat), default all")
+    compare = sub.add_parser("compare", help="two or more bags side by side: metrics table, overlay plot")
+    _bag_arguments(compare)
+    compare.add_argument("--plot", help="also write the overlay plot to this .png")
+    compare.add_argument("--json", action="store_true", help="machine-readable output")
+    for name, sub_parser in sub.choices.items():
+        sub_parser.prog = f"flutter bag {name}"
+
+
+class _Progress:
+    """tqdm byte progress over one bag's files (silent when stderr is not a terminal)."""
+
+    def __init__(self, path):
+        total = sum(os.path.getsize(f) for f in Bag(path).files)
+        self._bar = tqdm(total=total, unit="B", unit_scale=True, desc=os.path.basename(os.path.normpath(path)),
+                         disable=None, leave=False, file=sys.stderr)
+
+    def __call__(self, consumed):
+        self._bar.update(consumed)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self._bar.close()
+
+
+def _warn(path, warning):
+    if warning:
+        print(f"flutter bag: warning: {path}: {warning}", file=sys.stderr)
+
+
+def _print_json(value):
+    print(json.dumps(value, indent=2, sort_keys=False, default=str))
+
+
+def run(args) -> int:
+    fast = args.decoder == "fast"
+    command = args.bag_command
+    if command == "export":
+        with _Progress(args.bags) as progress:
+            written = export_bag(args.bags, args.output, args.format, args.topic, progress=progress, fast=fast)
+        for topic, path in written.items():
+            print(f"{topic} -> {path}")
+        return 0
+    if command == "info":
+        results = []
+        for path in args.bags:
+            with _Progress(path) as progress:
+                info = bag_info(path, progress=progress, fast=fast)
+            _warn(path, info["truncation"] and info["truncation"]["warning"])
+            results.append(info)
+        if args.json:
+            _print_json(results if len(results) > 1 else results[0])
+        else:
+            print("\n\n".join(format_info(info) for info in results))
+        return 0
+    series = []
+    for path in args.bags:
+        with _Progress(path) as progress:
+            run_series = read_loop(path, progress=progress, fast=fast)
+        _warn(path, run_series.warning)
+        series.append(run_series)
+    if command == "plot":
+        if args.label and len(args.label) != len(series):
+            print(f"flutter bag plot: error: {len(args.label)} --label for {len(series)} bags", file=sys.stderr)
+            return 2
+        print(plot_histories(series, args.output, labels=args.label, title=args.title))
+        return 0
+    if command == "metrics":
+        metrics = [series_metrics(run_series) for run_series in series]
+        if args.json:
+            _print_json(metrics if len(metrics) > 1 else metrics[0])
+        else:
+            print(format_metrics_table(metrics))
+        return 0
+    result = compare_series(series, args.plot)
+    if args.json:
+        _print_json({"bags": result["bags"], "plot": result["plot"]})
+    else:
+        print(result["table"])
+        if result["plot"]:
+            print(f"plot: {result['plot']}")
+    return 0
