@@ -1,0 +1,458 @@
+"""Aerodynamic reduced-order model (paper Eq. 9-12): 3211 training, MIMO ARMA, state space.
+
+Pipeline (aerodynamic time s = U t / b, sample step ``ds`` of the training source):
+
+1. :func:`training_motion` -- a 3211 multistep on the *rate* of each DOF (so displacements
+   are continuous, paper Fig. 4), the three DOFs shifted in time so that their effects are
+   distinguishable; small amplitudes.
+2. :func:`fit_arma` -- least squares for y(k) = sum_{i=1..na} A_i y(k-i) + sum_{i=0..nb-1} B_i u(k-i)
+   with u = xi = [h/b, alpha, beta], y = [C_l, C_m, C_beta] (Eq. 9).
+3. :func:`arma_state_space` -- the realization of Eq. 10-12 (state
+   [y(k-1) .. y(k-na), u(k-1) .. u(k-nb+1)]).
+4. Orders (na, nb) chosen on a small grid by the free-run error on a held-out multisine
+   (:func:`validation_motion`, reduced frequencies 0.02 .. 1.2), which is never used for fitting;
+   that error (NRMSE per output) is reported.
+5. :func:`bilinear_to_continuous` -- inverse Tustin to continuous time in s. In structural time
+   tau = s / (v* sqrt(mu)): A and B scale by v* sqrt(mu) (:meth:`AeroROM.structural_time`).
+
+NRMSE of an output is ||y_rom - y_ref|| / ||y_ref - mean(y_ref)|| (the normalization of
+MATLAB's ``goodnessOfFit`` 'NRMSE').
+
+A ROM is an artifact (``.npz`` with a JSON header of its settings and ``ROM_FORMAT_VERSION``)
+cached under ``<repo>/cache/rom/`` (or ``$FLUTTER_CACHE_DIR/rom``) keyed by the source's
+settings, the training settings and the format version: :func:`get_rom` rebuilds it when any
+of them changes.
+"""
+from dataclasses import asdict, dataclass, field
+import hashlib
+import itertools
+import json
+import os
+import tempfile
+
+import numpy as np
+from scipy import signal
+
+from .aero.source import Motion
+
+ROM_FORMAT_VERSION = 1
+N_DOF = 3
+N_OUT = 3
+OUTPUT_NAMES = ("C_l", "C_m", "C_beta")
+# Discrete poles this close to z = -1 have no usable Tustin preimage.
+_TUSTIN_MARGIN = 1e-6
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """Everything besides the source that determines a ROM.
+
+    Attributes
+    ----------
+    pulse_length : float
+        Unit pulse of the 3211 in aerodynamic time s (the pulses last 3, 2, 1, 1 units).
+    rate_amplitudes : tuple of 3 float
+        3211 level of d/ds [h/b, alpha, beta] [1/s-unit, rad/s-unit]; peak displacement is
+        3 * pulse_length * level.
+    dof_shift : float
+        Start of DOF j's 3211 is j * dof_shift [s-units].
+    tail : float
+        Record length after the last pulse, for the wake transient [s-units].
+    validation_k : tuple of float
+        Reduced frequencies of the held-out multisine (interleaved between the DOFs).
+    validation_length : float
+        Record length of the multisine [s-units]; the first quarter is a cosine fade-in.
+    validation_amplitudes : tuple of 3 float
+        Peak displacement per sine component of [h/b, alpha, beta].
+    na_grid, nb_grid : tuple of int
+        Candidate ARMA orders.
+    seed : int
+        Phases of the multisine.
+    """
+
+    pulse_length: float = 1.5
+    rate_amplitudes: tuple = (0.002, 0.002, 0.004)
+    dof_shift: float = 12.0
+    tail: float = 60.0
+    validation_k: tuple = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2)
+    validation_length: float = 160.0
+    validation_amplitudes: tuple = (0.003, 0.003, 0.006)
+    na_grid: tuple = (1, 2, 3, 4, 5, 6)
+    nb_grid: tuple = (2, 3, 4, 5, 6)
+    seed: int = 2021
+
+    def as_dict(self):
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+def training_motion(ds, settings=TrainingSettings()):
+    """The 3211 training motion (paper Fig. 4) sampled at step ``ds``.
+
+    The rate of DOF j is a 3211 (levels +1, -1, +1, -1 for 3, 2, 1, 1 units) starting at
+    ``j * dof_shift``; the displacement is its exact integral (piecewise linear, continuous,
+    from rest). Pulse edges lie on samples and the rate at a sample is the level of the
+    interval that ends there, so rate(k) = (displacement(k) - displacement(k-1)) / ds exactly:
+    the rate is a causal function of the displacement samples, which the ARMA (inputs: the
+    displacements only) can represent.
+
+    Returns
+    -------
+    Motion
+    """
+    unit = max(1, int(round(settings.pulse_length / ds)))
+    shift = int(round(settings.dof_shift / ds))
+    n = 2 * shift + 7 * unit + int(round(settings.tail / ds)) + 1
+    rate = np.zeros((n, N_DOF))
+    for j in range(N_DOF):
+        edge = j * shift
+        for sign, units in zip((1.0, -1.0, 1.0, -1.0), (3, 2, 1, 1)):
+            # samples edge+1 .. edge+units*unit close the intervals of this pulse
+            rate[edge + 1:edge + units * unit + 1, j] = sign * settings.rate_amplitudes[j]
+            edge += units * unit
+    displacement = np.cumsum(rate, axis=0) * ds
+    return Motion(ds=ds, displacement=displacement, rate=rate)
+
+
+def validation_motion(ds, settings=TrainingSettings()):
+    """Held-out multisine motion (never used for fitting), starting from rest.
+
+    DOF j carries the reduced frequencies ``validation_k[j::3]`` with seeded random phases,
+    faded in by a raised cosine over the first quarter of the record.
+
+    Returns
+    -------
+    Motion
+    """
+    t = np.arange(int(round(settings.validation_length / ds)) + 1) * ds
+    ramp_length = 0.25 * settings.validation_length
+    phase_ramp = np.clip(t / ramp_length, 0.0, 1.0)
+    window = 0.5 - 0.5 * np.cos(np.pi * phase_ramp)
+    window_rate = np.where(t < ramp_length, 0.5 * np.pi / ramp_length * np.sin(np.pi * phase_ramp), 0.0)
+    rng = np.random.default_rng(settings.seed)
+    displacement = np.zeros((len(t), N_DOF))
+    rate = np.zeros((len(t), N_DOF))
+    for j in range(N_DOF):
+        for k in settings.validation_k[j::N_DOF]:
+            phase = rng.uniform(0.0, 2.0 * np.pi)
+            amp = settings.validation_amplitudes[j]
+            sine, cosine = np.sin(k * t + phase), np.cos(k * t + phase)
+            displacement[:, j] += amp * window * sine
+            rate[:, j] += amp * (window_rate * sine + window * k * cosine)
+    return Motion(ds=ds, displacement=displacement, rate=rate)
+
+
+def fit_arma(u, y, na, nb):
+    """Least-squares MIMO ARMA coefficients (Eq. 9).
+
+    Parameters
+    ----------
+    u : ndarray, (n, m)
+        Inputs (generalized displacements).
+    y : ndarray, (n, p)
+        Outputs (load coefficients).
+    na : int
+        Number of past outputs, >= 0.
+    nb : int
+        Number of inputs u(k) .. u(k-nb+1), >= 1.
+
+    Returns
+    -------
+    arma_a : ndarray, (na, p, p)
+    arma_b : ndarray, (nb, p, m)
+    """
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    start = max(na, nb - 1)
+    n = len(y)
+    columns = [y[start - i:n - i] for i in range(1, na + 1)] + [u[start - i:n - i] for i in range(nb)]
+    regressors = np.hstack(columns)
+    # Column scaling: displacement and load columns differ by orders of magnitude.
+    scale = np.sqrt(np.mean(regressors ** 2, axis=0))
+    scale[scale == 0.0] = 1.0
+    theta, *_ = np.linalg.lstsq(regressors / scale, y[start:], rcond=None)
+    theta = (theta / scale[:, None]).T  # (p, p na + m nb)
+    p, m = y.shape[1], u.shape[1]
+    arma_a = theta[:, :p * na].reshape(p, na, p).transpose(1, 0, 2)
+    arma_b = theta[:, p * na:].reshape(p, nb, m).transpose(1, 0, 2)
+    return arma_a, arma_b
+
+
+def arma_state_space(arma_a, arma_b):
+    """Realization of Eq. 10-12: x(k+1) = A x(k) + B u(k), y(k) = C x(k) + D u(k).
+
+    State x(k) = [y(k-1) .. y(k-na), u(k-1) .. u(k-nb+1)] of size p na + m (nb - 1).
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+    """
+    na, p = arma_a.shape[0], arma_b.shape[1]
+    nb, m = arma_b.shape[0], arma_b.shape[2]
+    ny, nu = p * na, m * (nb - 1)
+    c = np.hstack([*arma_a, *arma_b[1:]]) if na + nb > 1 else np.zeros((p, 0))
+    d = arma_b[0]
+    a = np.zeros((ny + nu, ny + nu))
+    b = np.zeros((ny + nu, m))
+    if na:
+        a[:p] = c
+        b[:p] = d
+        a[p:ny, :ny - p] = np.eye(ny - p)
+    if nu:
+        b[ny:ny + m] = np.eye(m)
+        a[ny + m:, ny:ny + nu - m] = np.eye(nu - m)
+    return a, b, c, d
+
+
+def simulate_discrete(a, b, c, d, u):
+    """Free-run response from rest of a discrete state-space system to inputs u (n, m) -> (n, p)."""
+    _, y, _ = signal.dlsim((a, b, c, d, 1.0), np.asarray(u, float))
+    return y
+
+
+def bilinear_to_continuous(a, b, c, d, dt):
+    """Inverse of the Tustin discretization of ``scipy.signal.cont2discrete(..., 'bilinear')``.
+
+    With E = A_d + I: A = (2/dt)(A_d - I) E^-1, B = (2/dt) E^-1 B_d, C = 2 C_d E^-1,
+    D = D_d - C_d E^-1 B_d.
+
+    Raises
+    ------
+    ValueError
+        A discrete pole at (or within 1e-6 of) z = -1 has no continuous preimage.
+    """
+    n = a.shape[0]
+    if n == 0:
+        return a, b, c, d
+    poles = np.linalg.eigvals(a)
+    if np.any(np.abs(poles + 1.0) < _TUSTIN_MARGIN):
+        raise ValueError("discrete system has a pole at z = -1; no Tustin preimage")
+    e = a + np.eye(n)
+    e_inv_b = np.linalg.solve(e, b)
+    c_e_inv = np.linalg.solve(e.T, c.T).T
+    a_c = (2.0 / dt) * np.linalg.solve(e.T, (a - np.eye(n)).T).T
+    return a_c, (2.0 / dt) * e_inv_b, 2.0 * c_e_inv, d - c @ e_inv_b
+
+
+def nrmse(y_reference, y):
+    """Per-output NRMSE ||y - y_ref|| / ||y_ref - mean(y_ref)||, (p,)."""
+    y_reference, y = np.asarray(y_reference, float), np.asarray(y, float)
+    spread = np.linalg.norm(y_reference - y_reference.mean(axis=0), axis=0)
+    return np.linalg.norm(y - y_reference, axis=0) / spread
+
+
+def frequency_response(a, b, c, d, k):
+    """Continuous transfer matrix C (i k I - A)^-1 B + D at reduced frequencies k, (n_k, p, m)."""
+    k = np.atleast_1d(np.asarray(k, float))
+    eye = np.eye(a.shape[0])
+    return np.array([c @ np.linalg.solve(1j * kk * eye - a, b) + d for kk in k])
+
+
+@dataclass(frozen=True)
+class AeroROM:
+    """Identified aerodynamic ROM of one flap / Mach number.
+
+    Attributes
+    ----------
+    na, nb : int
+        ARMA orders chosen on the held-out input.
+    ds : float
+        Sample step in aerodynamic time s.
+    arma_a : ndarray, (na, 3, 3)
+    arma_b : ndarray, (nb, 3, 3)
+    validation_nrmse : ndarray, (3,)
+        NRMSE of [C_l, C_m, C_beta] on the held-out multisine (free run).
+    order_errors : ndarray, (n_candidates, 3)
+        Rows [na, nb, max NRMSE] of every grid candidate (inf: rejected, unstable).
+    settings : dict
+        ``{"format": ROM_FORMAT_VERSION, "source": ..., "training": ...}``.
+    records : dict
+        ``training_input/_source/_rom`` and ``validation_input/_source/_rom`` arrays (n, 3) for
+        the Fig. 5 style validation plot.
+    """
+
+    na: int
+    nb: int
+    ds: float
+    arma_a: np.ndarray
+    arma_b: np.ndarray
+    validation_nrmse: np.ndarray
+    order_errors: np.ndarray
+    settings: dict
+    records: dict = field(default_factory=dict, repr=False)
+
+    def discrete(self):
+        """Eq. 10-12 realization (A, B, C, D) with step ``ds``."""
+        return arma_state_space(self.arma_a, self.arma_b)
+
+    def continuous(self):
+        """Tustin preimage (A, B, C, D) in aerodynamic time s."""
+        return bilinear_to_continuous(*self.discrete(), self.ds)
+
+    @property
+    def n_states(self):
+        return self.discrete()[0].shape[0]
+
+    def structural_time(self, v_star, mu):
+        """The ROM in structural time tau at speed v*: d/dtau = v* sqrt(mu) d/ds.
+
+        Returns
+        -------
+        A_a, B_a, C_a, D_a : ndarray
+            A_a = v* sqrt(mu) A(s), B_a = v* sqrt(mu) B(s), C and D unchanged.
+        """
+        a, b, c, d = self._continuous_cached()
+        factor = v_star * np.sqrt(mu)
+        return factor * a, factor * b, c, d
+
+    def _continuous_cached(self):
+        cached = self.__dict__.get("_continuous")
+        if cached is None:
+            cached = self.continuous()
+            object.__setattr__(self, "_continuous", cached)
+        return cached
+
+    def save(self, path):
+        """Write the artifact (npz + JSON header), atomically."""
+        header = {"format": ROM_FORMAT_VERSION, "na": self.na, "nb": self.nb, "ds": self.ds,
+                  "settings": self.settings}
+        arrays = {"arma_a": self.arma_a, "arma_b": self.arma_b, "validation_nrmse": self.validation_nrmse,
+                  "order_errors": self.order_errors, **{f"record_{k}": v for k, v in self.records.items()}}
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz")
+        with os.fdopen(fd, "wb") as stream:
+            np.savez(stream, header=np.array(json.dumps(header)), **arrays)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path):
+        """Read an artifact written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(str(data["header"]))
+            records = {k[len("record_"):]: data[k] for k in data.files if k.startswith("record_")}
+            return cls(na=header["na"], nb=header["nb"], ds=header["ds"], arma_a=data["arma_a"],
+                       arma_b=data["arma_b"], validation_nrmse=data["validation_nrmse"],
+                       order_errors=data["order_errors"], settings=header["settings"], records=records)
+
+
+def _usable(arma_a, arma_b):
+    """Stable and Tustin-invertible discrete realization."""
+    a = arma_state_space(arma_a, arma_b)[0]
+    if a.shape[0] == 0:
+        return True
+    poles = np.linalg.eigvals(a)
+    return bool(np.all(np.abs(poles) < 1.0) and np.all(np.abs(poles + 1.0) > _TUSTIN_MARGIN))
+
+
+def build_rom(source, settings=TrainingSettings()):
+    """Identify an :class:`AeroROM` from a training source.
+
+    Parameters
+    ----------
+    source : TrainingSource
+        ``ds``, ``simulate(motion) -> (n, 3)``, ``settings() -> dict``.
+    settings : TrainingSettings
+
+    Returns
+    -------
+    AeroROM
+        The (na, nb) of the grid with the smallest held-out max-over-outputs NRMSE among the
+        stable candidates.
+    """
+    ds = source.ds
+    train, held_out = training_motion(ds, settings), validation_motion(ds, settings)
+    y_train = np.asarray(source.simulate(train), float)
+    y_held = np.asarray(source.simulate(held_out), float)
+    best = None
+    rows = []
+    for na, nb in itertools.product(settings.na_grid, settings.nb_grid):
+        arma_a, arma_b = fit_arma(train.displacement, y_train, na, nb)
+        error = np.inf
+        if _usable(arma_a, arma_b):
+            y_rom = simulate_discrete(*arma_state_space(arma_a, arma_b), held_out.displacement)
+            per_output = nrmse(y_held, y_rom)
+            error = float(per_output.max())
+            if best is None or error < best[0]:
+                best = (error, na, nb, arma_a, arma_b, per_output, y_rom)
+        rows.append((na, nb, error))
+    if best is None:
+        raise RuntimeError("no stable ARMA model on the order grid")
+    _, na, nb, arma_a, arma_b, per_output, y_rom_held = best
+    y_rom_train = simulate_discrete(*arma_state_space(arma_a, arma_b), train.displacement)
+    records = {"training_input": train.displacement, "training_source": y_train, "training_rom": y_rom_train,
+               "validation_input": held_out.displacement, "validation_source": y_held,
+               "validation_rom": y_rom_held}
+    return AeroROM(na=na, nb=nb, ds=ds, arma_a=arma_a, arma_b=arma_b, validation_nrmse=per_output,
+                   order_errors=np.array(rows, float), settings=_cache_settings(source, settings),
+                   records=records)
+
+
+def _cache_settings(source, settings):
+    return {"format": ROM_FORMAT_VERSION, "source": source.settings(), "training": settings.as_dict()}
+
+
+def cache_dir():
+    """Directory of cached ROM artifacts: ``$FLUTTER_CACHE_DIR/rom`` or ``<repo>/cache/rom``."""
+    root = os.environ.get("FLUTTER_CACHE_DIR")
+    if root is None:
+        root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "cache")
+    return os.path.normpath(os.path.join(root, "rom"))
+
+
+def cached_rom(source, settings=TrainingSettings(), directory=None, rebuild=False):
+    """The ROM of ``source``: loaded from the cache when its settings match, else built and saved."""
+    # Canonical JSON form: what a saved header reads back as.
+    key_settings = json.loads(json.dumps(_cache_settings(source, settings), sort_keys=True, default=float))
+    digest = hashlib.sha256(json.dumps(key_settings, sort_keys=True).encode()).hexdigest()[:20]
+    path = os.path.join(directory or cache_dir(), f"rom-{digest}.npz")
+    if not rebuild and os.path.exists(path):
+        try:
+            rom = AeroROM.load(path)
+        except (OSError, ValueError, KeyError):
+            rom = None  # unreadable artifact: rebuild it
+        if rom is not None and rom.settings == key_settings:
+            return rom
+    rom = build_rom(source, settings)
+    rom.save(path)
+    return rom
+
+
+def training_source(params, flap_kind, mach=0.0):
+    """The vortex-lattice training source for the geometry of ``params`` and a flap kind."""
+    from .aero.vortex import VortexLatticeSolver
+    from .flaps import flap_order
+    return VortexLatticeSolver(params.a, params.hinge_c, flap_order(flap_kind), mach=mach)
+
+
+def get_rom(params, flap_kind, mach=0.0, settings=TrainingSettings(), directory=None, rebuild=False):
+    """Cached ROM of the section geometry (a, c), flap kind and Mach number.
+
+    The aerodynamics depend on the geometry only (not on mu or the frequencies), so sections
+    that share (a, a + a_f) share a ROM.
+
+    Parameters
+    ----------
+    params : SectionParameters
+    flap_kind : str
+        One of ``flaps.FLAP_KINDS``.
+    mach : float
+    settings : TrainingSettings
+    directory : str, optional
+        Cache directory (default :func:`cache_dir`).
+    rebuild : bool
+        Ignore an existing artifact.
+
+    Returns
+    -------
+    AeroROM
+    """
+    return cached_rom(training_source(params, flap_kind, mach), settings, directory, rebuild)
+
+
+def get_roms(params, flap_kinds, mach=0.0, settings=TrainingSettings(), directory=None, progress=True):
+    """ROMs of several flap kinds, with a progress bar; ``{kind: AeroROM}``."""
+    from tqdm import tqdm
+    roms = {}
+    for kind in tqdm(list(flap_kinds), desc=f"ROMs (Mach {mach:g})", unit="rom", disable=not progress):
+        roms[kind] = get_rom(params, kind, mach, settings, directory)
+    return roms
