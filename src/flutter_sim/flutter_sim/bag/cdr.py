@@ -263,8 +263,11 @@ def compile_decoder_extractor(schema: Schema, fields: Sequence[str],
     def pick(value, parts):
         for part in parts:
             value = getattr(value, part)
-        if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
-            return tuple(value.tolist() if hasattr(value, "tolist") else value)
+        # Arrays come back as list, array.array, numpy or (uint8[]) bytes: one form, a tuple.
+        if isinstance(value, (list, tuple, bytes, bytearray)):
+            return tuple(value)
+        if hasattr(value, "tolist"):
+            return tuple(value.tolist())
         return value
 
     def extract(data: bytes) -> tuple:

@@ -105,7 +105,8 @@ class ReadReport:
         lost = self.lost_messages
         lost_text = (f"{lost} of {self.expected_messages} messages (per metadata.yaml)"
                      if lost is not None else "an unknown number of messages")
-        what = f"a cut {self.broken_record} record and everything after it" if self.broken_record else "the rest"
+        what = (f"a cut {self.broken_record} record and everything after it" if self.broken_record
+                else "no partial record; the footer is missing")
         return (f"bag is truncated: read {self.chunks_read} intact chunks, {self.messages_read} messages "
                 f"({self.intact_bytes} of {self.file_bytes} bytes); lost the last {self.lost_bytes} "
                 f"bytes ({what}), {lost_text}")
@@ -316,6 +317,8 @@ class Bag:
     def _file_messages(self, handle, schemas, report: ReadReport, progress):
         reader = StreamReader(_ExactFile(handle), emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT_BYTES)
         base = report.intact_bytes
+        # The leading magic was checked when the bag was opened.
+        report.intact_bytes = base + len(MCAP_MAGIC)
         last = 0
         try:
             for record in reader.records:
