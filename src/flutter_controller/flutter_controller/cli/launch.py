@@ -1,0 +1,83 @@
+"""``flutter launch``: one scenario on the ROS 2 graph (plant, controller, recorder processes).
+
+The three nodes run as separate processes on an isolated DDS domain; the plant starts once the
+others have matched its topics, runs the scenario and ends it; the bag is finalized; every
+child is stopped (also on Ctrl-C / SIGTERM). Prints the bag directory, or with ``--json`` an
+object with ``bag``, ``steps``, ``missed_steps``, ``rejected_commands``, ``wall_s``,
+``steps_per_s``, ``latency_us`` and the scenario.
+"""
+import json
+import os
+import shlex
+import sys
+import time
+
+HELP = ("run one scenario on the ROS 2 graph (plant, controller, recorder as processes on an "
+        "isolated domain); prints the bag path")
+
+
+def add_arguments(parser):
+    parser.add_argument("--config", help="YAML parameter file in the ros__parameters layout "
+                        "(keys /** or flutter_plant / flutter_controller / flutter_recorder)")
+    parser.add_argument("--flap", help="flap kind: plain, morph2, morph3, morph4 (default plain)")
+    parser.add_argument("--controller", help="lqg (default), none, velocity, package.module:Class, "
+                        "or an entry point")
+    parser.add_argument("--external-controller", metavar="COMMAND",
+                        help="command line of a controller process that replaces the controller node "
+                        "(it must honour the topic contract, docs/topic-contract.md)")
+    parser.add_argument("--speed-ratio", type=float, help="speed as a ratio to the open-loop flutter speed")
+    parser.add_argument("--speed", type=float, help="speed as v* (instead of --speed-ratio)")
+    parser.add_argument("--duration", type=float, help="scenario duration [s]")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="lockstep (default) or realtime")
+    parser.add_argument("--seed", type=int, help="noise seed")
+    parser.add_argument("--step-timeout", type=float,
+                        help="lock-step wait for each command before the step counts as missed [s] (default 1)")
+    parser.add_argument("--bag", help="bag directory to create (default bags/<time>_<flap>_<controller>)")
+    parser.add_argument("--json", action="store_true", help="print the run summary as JSON")
+
+
+def default_bag_path(scenario, controller, stamp=None):
+    """``<project>/bags/<UTC time>_<flap>_<controller>``."""
+    from flutter_sim.ros_runtime import project_paths
+
+    stamp = stamp or time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    safe_controller = "".join(c if c.isalnum() else "-" for c in controller).strip("-") or "controller"
+    return os.path.join(project_paths().root, "bags", f"{stamp}_{scenario.flap}_{safe_controller}")
+
+
+def resolve_run(args):
+    """(scenario, plant, controller, recorder, controller_command) from the CLI arguments."""
+    from ..launcher import graph_parameters, load_config
+
+    config = load_config(args.config) if args.config else {}
+    overrides = {"flap": args.flap, "controller": args.controller, "duration_s": args.duration,
+                 "mode": args.mode, "seed": args.seed, "step_timeout_s": args.step_timeout}
+    if args.speed is not None or args.speed_ratio is not None:
+        overrides.update(speed=args.speed, speed_ratio=args.speed_ratio)
+        # A speed given on the command line replaces the file's, whichever form that used.
+        for section in config.values():
+            section.pop("speed", None)
+            section.pop("speed_ratio", None)
+    scenario, plant, controller, recorder = graph_parameters(config, overrides, source=args.config or "launch")
+    command = shlex.split(args.external_controller) if args.external_controller else None
+    return scenario, plant, controller, recorder, command
+
+
+def run(args):
+    from ..launcher import Interrupted, run_scenario
+
+    scenario, plant, controller, recorder, command = resolve_run(args)
+    controller_name = "external" if command else controller.get("controller", "lqg")
+    bag = args.bag or default_bag_path(scenario, controller_name)
+    try:
+        result = run_scenario(scenario, bag, plant=plant, controller=controller, recorder=recorder,
+                              controller_command=command,
+                              progress=lambda message: print(f"launch: {message}", file=sys.stderr))
+    except Interrupted as exc:
+        print(f"flutter launch: {exc}; children stopped, bag finalized", file=sys.stderr)
+        return 128 + exc.signum
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(result["bag"])
+    return 0

@@ -1,0 +1,90 @@
+"""Controller node: runs a :class:`flutter_controller.interface.Controller` on the topic contract.
+
+Each ``/flutter/measurement`` y_k is handed to ``controller.on_measurement(k, y)``; the answer
+goes out on ``/flutter/flap_command`` echoing k and naming the controller. The controller is
+the one `flutter_controller.builtin.make_controller` resolves from the ``controller``
+parameter (``lqg`` default, ``none``, ``velocity``, ``package.module:Class``, or an entry
+point), designed for the scenario given by the same scenario parameters as the plant's, so
+the node and the offline simulation run the same object. A measurement with step 0 after
+others (the plant restarted) resets the controller.
+
+The command's ``header.stamp``: in ``lockstep`` mode the measurement's (simulation) time, so a
+run's messages are reproducible bit for bit; in ``realtime`` mode the wall-clock time of the
+answer.
+
+ROS parameters: ``controller``, ``controller_options_json`` (JSON object of keyword options
+of the controller class), ``mode``, and the scenario fields (see :mod:`flutter_sim.plant_node`).
+
+Run: ``python -m flutter_controller.controller_node --ros-args --params-file controller.yaml``.
+"""
+import sys
+
+from flutter_sim.ros_runtime import run_node
+
+CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": "lockstep"}
+
+
+def make_controller_node(args):
+    """Build the controller node (heavy imports here, after ``run_node`` set up signals)."""
+    import json
+
+    import numpy as np
+    from rclpy.node import Node
+
+    from flutter_sim import topics
+    from flutter_sim.errors import InputError
+    from flutter_sim.plant_node import LOCKSTEP, MODES, scenario_and_parameters
+
+    from .builtin import make_controller
+
+    measurement_class = topics.MEASUREMENT.message_class()
+    command_class = topics.FLAP_COMMAND.message_class()
+
+    class ControllerNode(Node):
+        def __init__(self):
+            super().__init__("flutter_controller", automatically_declare_parameters_from_overrides=True)
+            scenario, options = scenario_and_parameters(self, CONTROLLER_DEFAULTS)
+            if options["mode"] not in MODES:
+                raise InputError(f"flutter_controller: mode must be one of {', '.join(MODES)}, "
+                                 f"got {options['mode']!r}")
+            self.sim_time_stamps = options["mode"] == LOCKSTEP
+            try:
+                controller_options = json.loads(options["controller_options_json"])
+            except json.JSONDecodeError as exc:
+                raise InputError(f"flutter_controller: controller_options_json is not JSON: {exc}") from None
+            if not isinstance(controller_options, dict):
+                raise InputError("flutter_controller: controller_options_json must be a JSON object")
+            self.controller = make_controller(dict(controller_options, name=options["controller"]), scenario)
+            self.controller.reset()
+            self.seen_measurement = False
+            self.command = command_class(controller=self.controller.name)
+            self.command_pub = self.create_publisher(
+                command_class, topics.FLAP_COMMAND.name, topics.FLAP_COMMAND.qos.to_rclpy())
+            self.create_subscription(measurement_class, topics.MEASUREMENT.name, self.on_measurement,
+                                     topics.MEASUREMENT.qos.to_rclpy())
+            self.get_logger().info(f"controller {self.controller.name} ready")
+
+        def on_measurement(self, msg):
+            if msg.step == 0 and self.seen_measurement:
+                self.controller.reset()
+            self.seen_measurement = True
+            # A fresh array, as the offline simulation hands over: a controller may keep it.
+            y = np.array((msg.plunge, msg.pitch, msg.flap))
+            command = self.command
+            command.step = msg.step
+            command.flap_angle = float(self.controller.on_measurement(msg.step, y))
+            if self.sim_time_stamps:
+                command.header.stamp = msg.header.stamp
+            else:
+                command.header.stamp = self.get_clock().now().to_msg()
+            self.command_pub.publish(command)
+
+    return ControllerNode()
+
+
+def main():
+    sys.exit(run_node(make_controller_node))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,420 @@
+"""Process supervision of the ROS 2 graph: plant, controller and recorder as separate processes.
+
+There is no ``ros2 launch`` on PyPI, so this is the project's launcher. It leases an isolated
+DDS domain (:func:`flutter_sim.ros_runtime.isolated_domain`), writes each node's ROS
+parameters into a ``ros__parameters`` YAML file, starts the children with
+:func:`flutter_sim.ros_runtime.ros_environment`, waits for the plant to finish the scenario
+(the plant itself waits until the controller and the recorder have matched its topics before
+step 0), lets the recorder finalize the bag, then stops whoever is left.
+
+Stopping a child is SIGTERM, then SIGKILL after a grace period. No child outlives the launcher:
+SIGINT and SIGTERM to the launcher stop every child (plant and controller first, the recorder
+last so that it finalizes the bag), and each child also gets SIGTERM from the kernel if the
+launcher dies without clean-up (``PR_SET_PDEATHSIG``).
+"""
+import contextlib
+import ctypes
+import json
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+
+import yaml
+
+from flutter_sim import ros_runtime
+from flutter_sim.errors import InputError
+
+PLANT = "plant"
+CONTROLLER = "controller"
+RECORDER = "recorder"
+#: Node names (also the ``ros__parameters`` keys of their parameter files).
+NODE_NAMES = {PLANT: "flutter_plant", CONTROLLER: "flutter_controller", RECORDER: "flutter_recorder"}
+NODE_MODULES = {
+    PLANT: "flutter_sim.plant_node",
+    CONTROLLER: "flutter_controller.controller_node",
+    RECORDER: "flutter_sim.recorder_node",
+}
+STOP_GRACE_S = 3.0
+_PR_SET_PDEATHSIG = 1
+
+
+class Interrupted(Exception):
+    """The launcher got SIGINT or SIGTERM; children have been stopped."""
+
+    def __init__(self, signum):
+        super().__init__(f"interrupted by signal {signum}")
+        self.signum = signum
+
+
+def _die_with_parent():
+    """preexec_fn: the kernel sends SIGTERM to the child when the launcher thread dies."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def write_parameter_file(path, node_name, parameters):
+    """Write ``{node_name: {ros__parameters: parameters}}`` as YAML (what ``--params-file`` reads)."""
+    with open(path, "w", encoding="utf-8") as file:
+        yaml.safe_dump({node_name: {"ros__parameters": dict(parameters)}}, file, sort_keys=False)
+    return path
+
+
+def node_command(role, parameter_file):
+    """Command line of a project node: ``python -m <module> --ros-args --params-file FILE``."""
+    return [ros_runtime.project_paths().venv_python, "-m", NODE_MODULES[role],
+            "--ros-args", "--params-file", parameter_file]
+
+
+class Supervisor:
+    """Children of one run: started on one domain, stopped cleanly, never orphaned.
+
+    Parameters
+    ----------
+    env : dict
+        Environment of every child (from :func:`flutter_sim.ros_runtime.ros_environment`).
+    log_dir : str
+        Each child's stdout and stderr go to ``<log_dir>/<name>.log``.
+    """
+
+    def __init__(self, env, log_dir):
+        self.env = env
+        self.log_dir = log_dir
+        self.children = {}
+
+    def start(self, name, argv):
+        """Start child `name` running `argv`; returns its ``Popen``."""
+        if name in self.children:
+            raise ValueError(f"child {name} already started")
+        log = open(os.path.join(self.log_dir, f"{name}.log"), "wb")
+        try:
+            child = subprocess.Popen(argv, env=self.env, stdin=subprocess.DEVNULL, stdout=log,
+                                     stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+                                     start_new_session=True)
+        finally:
+            log.close()
+        self.children[name] = child
+        return child
+
+    def log_tail(self, name, lines=5):
+        """Last lines of a child's log (for error messages)."""
+        path = os.path.join(self.log_dir, f"{name}.log")
+        with contextlib.suppress(OSError), open(path, encoding="utf-8", errors="replace") as file:
+            return " | ".join(line.strip() for line in file.read().splitlines()[-lines:] if line.strip())
+        return ""
+
+    def running(self, name):
+        return name in self.children and self.children[name].poll() is None
+
+    def wait(self, name, timeout_s):
+        """Exit status of child `name`, or None if it is still running after `timeout_s`."""
+        try:
+            return self.children[name].wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, names, grace_s=STOP_GRACE_S):
+        """SIGTERM the running children of `names` together, SIGKILL those left after `grace_s`."""
+        targets = [self.children[name] for name in names if self.running(name)]
+        for child in targets:
+            with contextlib.suppress(ProcessLookupError):
+                child.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for child in targets:
+            try:
+                child.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+
+    def stop_all(self, last=()):
+        """Stop every child; those in `last` after all others (e.g. the recorder)."""
+        first = [name for name in self.children if name not in last]
+        self.stop(first)
+        self.stop([name for name in last if name in self.children])
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.stop_all(last=(RECORDER,))
+
+
+@contextlib.contextmanager
+def signals_raise_interrupted():
+    """While active, SIGINT and SIGTERM raise :class:`Interrupted` in the main thread."""
+
+    raised = []
+
+    def handler(signum, frame):
+        # Only the first signal interrupts; later ones must not break the children's clean-up.
+        if not raised:
+            raised.append(signum)
+            raise Interrupted(signum)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def run_graph(plant_parameters, controller_parameters, recorder_parameters, *, controller_command=None,
+              timeout_s, discovery_timeout_s=30.0, progress=None):
+    """Run one scenario on the three-process graph and return the plant's summary.
+
+    Parameters
+    ----------
+    plant_parameters, controller_parameters, recorder_parameters : dict
+        ROS parameters of each node. ``summary_file`` of the plant is set here. The recorder's
+        ``bag`` must name a directory that does not exist yet; ``recorder_parameters=None`` runs
+        without a recorder.
+    controller_command : list of str, optional
+        Command of an external controller process that replaces the controller node
+        (``controller_parameters`` is then ignored). None: the project's controller node.
+    timeout_s : float
+        Wall-clock limit of the scenario once started [s].
+    discovery_timeout_s : float
+        How long the plant waits for its peers before step 0 [s].
+    progress : callable, optional
+        Called with a short status string at each phase.
+
+    Returns
+    -------
+    dict
+        The plant's summary (``steps``, ``missed_steps``, ``rejected_commands``, ...), plus
+        ``bag`` (absolute path or None), ``wall_s`` (whole run), ``domain_id``, ``exit_status``
+        (per child).
+
+    Raises
+    ------
+    InputError
+        A child failed (its log's last lines are in the message) or the run timed out.
+    Interrupted
+        SIGINT/SIGTERM arrived; every child was stopped first.
+    """
+    started = time.monotonic()
+    report = progress or (lambda message: None)
+    run_dir = tempfile.mkdtemp(prefix="flutter_launch_")
+    keep_run_dir = False
+    try:
+        with signals_raise_interrupted(), ros_runtime.isolated_domain() as domain_id:
+            summary_file = os.path.join(run_dir, "plant_summary.json")
+            plant_parameters = dict(plant_parameters, summary_file=summary_file,
+                                    discovery_timeout_s=float(discovery_timeout_s),
+                                    wait_for_recorder=recorder_parameters is not None)
+            env = ros_runtime.ros_environment(domain_id)
+            with Supervisor(env, run_dir) as supervisor:
+                try:
+                    result = _supervise(supervisor, run_dir, plant_parameters, controller_parameters,
+                                        recorder_parameters, controller_command, timeout_s,
+                                        discovery_timeout_s, report)
+                except InputError:
+                    keep_run_dir = True
+                    raise
+            result["exit_status"] = {name: child.returncode for name, child in supervisor.children.items()}
+            result["domain_id"] = domain_id
+            result["wall_s"] = time.monotonic() - started
+            return result
+    finally:
+        if not keep_run_dir:
+            shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, recorder_parameters,
+               controller_command, timeout_s, discovery_timeout_s, report):
+    def parameter_file(role, parameters):
+        return write_parameter_file(os.path.join(run_dir, f"{role}.yaml"), NODE_NAMES[role], parameters)
+
+    bag = None
+    if recorder_parameters is not None:
+        bag = os.path.abspath(recorder_parameters["bag"])
+        if os.path.exists(bag):
+            raise InputError(f"bag directory {bag} already exists")
+        recorder_parameters = dict(recorder_parameters, bag=bag)
+        supervisor.start(RECORDER, node_command(RECORDER, parameter_file(RECORDER, recorder_parameters)))
+    if controller_command is None:
+        controller_command = node_command(CONTROLLER, parameter_file(CONTROLLER, controller_parameters))
+    supervisor.start(CONTROLLER, list(controller_command))
+    supervisor.start(PLANT, node_command(PLANT, parameter_file(PLANT, plant_parameters)))
+    report("running")
+
+    deadline = time.monotonic() + discovery_timeout_s + timeout_s
+    while supervisor.running(PLANT):
+        # The recorder exits 0 by itself once it has the end event (maybe before the plant).
+        if recorder_parameters is not None and supervisor.children[RECORDER].poll() not in (None, 0):
+            raise InputError(f"recorder failed with status {supervisor.children[RECORDER].returncode}: "
+                             f"{supervisor.log_tail(RECORDER)} (logs in {run_dir})")
+        if time.monotonic() > deadline:
+            raise InputError(f"scenario did not finish within {timeout_s + discovery_timeout_s:.0f} s "
+                             f"(logs in {run_dir})")
+        supervisor.wait(PLANT, 0.05)
+    plant_status = supervisor.children[PLANT].returncode
+    if plant_status != 0:
+        raise InputError(f"plant exited with status {plant_status}: {supervisor.log_tail(PLANT)} "
+                         f"(logs in {run_dir})")
+    report("finalizing bag")
+    if recorder_parameters is not None and supervisor.wait(RECORDER, 10.0) is None:
+        supervisor.stop([RECORDER])
+    supervisor.stop([CONTROLLER])
+    with open(plant_parameters["summary_file"], encoding="utf-8") as file:
+        result = json.load(file)
+    result["bag"] = bag
+    return result
+
+
+# -- parameters of a run ----------------------------------------------------------------------
+
+#: ``--config`` keys that address every node (``/**``) or one node (its name).
+_WILDCARD_KEYS = ("/**", "**")
+
+
+def load_config(path):
+    """Parameters of a ``--config`` file in the ``ros__parameters`` layout.
+
+    The file maps ``/**`` (every node) or a node name (``flutter_plant``,
+    ``flutter_controller``, ``flutter_recorder``, optionally with a leading ``/``) to
+    ``{ros__parameters: {name: value}}``, as ``--ros-args --params-file`` reads it.
+
+    Returns
+    -------
+    dict
+        ``{"*": shared, "flutter_plant": {...}, ...}`` (only the keys present).
+
+    Raises
+    ------
+    InputError
+        The file is missing, not YAML, or not in that layout.
+    """
+    try:
+        with open(path, encoding="utf-8") as file:
+            document = yaml.safe_load(file)
+    except OSError as exc:
+        raise InputError(f"config {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"config {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(document, dict):
+        raise InputError(f"config {path}: expected a mapping of node names to {{ros__parameters: ...}}")
+    config = {}
+    for key, section in document.items():
+        node = "*" if key in _WILDCARD_KEYS else str(key).lstrip("/")
+        if node != "*" and node not in NODE_NAMES.values():
+            raise InputError(f"config {path}: unknown node {key!r}; use /** or one of "
+                             f"{', '.join(NODE_NAMES.values())}")
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict) \
+                or set(section) != {"ros__parameters"}:
+            raise InputError(f"config {path}: {key!r} must hold exactly one mapping 'ros__parameters'")
+        config[node] = dict(section["ros__parameters"])
+    return config
+
+
+def graph_parameters(config, overrides, source="config"):
+    """Split a run's parameters into the scenario and each node's own parameters.
+
+    Parameters
+    ----------
+    config : dict
+        From :func:`load_config` (or ``{}``).
+    overrides : dict
+        Parameters given on the command line (win over the file; None values are ignored).
+    source : str
+        Named in error messages.
+
+    Returns
+    -------
+    scenario : flutter_sim.scenario.Scenario
+        Validated here, before any process starts.
+    plant, controller, recorder : dict
+        Each node's own (non-scenario) parameters; the scenario fields go to the plant and the
+        controller from the caller (see :func:`scenario_ros_parameters`).
+
+    Raises
+    ------
+    InputError
+        Unknown parameter names or an invalid scenario.
+    """
+    from dataclasses import fields
+
+    from flutter_sim.plant_node import PLANT_DEFAULTS
+    from flutter_sim.scenario import Scenario
+
+    from .controller_node import CONTROLLER_DEFAULTS
+
+    scenario_keys = {field.name for field in fields(Scenario)}
+    own_keys = {NODE_NAMES[PLANT]: set(PLANT_DEFAULTS), NODE_NAMES[CONTROLLER]: set(CONTROLLER_DEFAULTS),
+                NODE_NAMES[RECORDER]: {"chunk_bytes", "flush_period_s", "end_grace_s"}}
+    # Keys the launcher sets itself.
+    reserved = {"summary_file", "discovery_timeout_s", "wait_for_recorder", "wait_for_controller", "bag",
+                "custom_data_json"}
+    scenario = {}
+    own = {name: {} for name in own_keys}
+    shared = dict(config.get("*", {}))
+    shared.update({key: value for key, value in overrides.items() if value is not None})
+    for node, section in [("*", shared)] + [(name, config.get(name, {})) for name in own_keys]:
+        for key, value in section.items():
+            if key in reserved:
+                raise InputError(f"{source}: parameter {key!r} is set by the launcher")
+            if key in scenario_keys:
+                scenario[key] = value
+                continue
+            targets = [name for name in own_keys if key in own_keys[name] and node in ("*", name)]
+            if not targets:
+                raise InputError(f"{source}: unknown parameter {key!r} for {'every node' if node == '*' else node}")
+            for name in targets:
+                own[name][key] = value
+    return (Scenario.from_mapping(scenario, source=source), own[NODE_NAMES[PLANT]],
+            own[NODE_NAMES[CONTROLLER]], own[NODE_NAMES[RECORDER]])
+
+
+def scenario_ros_parameters(scenario):
+    """The scenario as ROS parameters (fields that are None are left out: ROS has no null)."""
+    return {key: value for key, value in scenario.as_dict().items() if value is not None}
+
+
+def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, controller_command=None,
+                 progress=None):
+    """Run `scenario` on the graph, recording into `bag`; see :func:`run_graph`.
+
+    Parameters
+    ----------
+    scenario : flutter_sim.scenario.Scenario
+    bag : str or None
+        Bag directory to create (None: no recorder).
+    plant, controller, recorder : dict, optional
+        Own parameters of each node (e.g. from :func:`graph_parameters`); the scenario fields
+        are added to the plant's and the controller's.
+    controller_command : list of str, optional
+        An external controller process instead of the controller node.
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        See :func:`run_graph`.
+    """
+    from flutter_sim.plant_node import PLANT_DEFAULTS
+
+    from .controller_node import CONTROLLER_DEFAULTS
+
+    plant = dict(plant or {})
+    controller = dict(controller or {})
+    mode = plant.get("mode", controller.get("mode", PLANT_DEFAULTS["mode"]))
+    plant["mode"] = controller["mode"] = mode
+    scenario_parameters = scenario_ros_parameters(scenario)
+    recorder_parameters = None
+    if bag is not None:
+        custom = {key: str(value) for key, value in scenario_parameters.items()}
+        custom.update(mode=mode, controller=(" ".join(controller_command) if controller_command
+                                             else controller.get("controller", CONTROLLER_DEFAULTS["controller"])))
+        if controller.get("controller_options_json"):
+            custom["controller_options_json"] = controller["controller_options_json"]
+        recorder_parameters = dict(recorder or {}, bag=bag, custom_data_json=json.dumps(custom))
+    step_timeout_s = float(plant.get("step_timeout_s", PLANT_DEFAULTS["step_timeout_s"]))
+    # A safety net only: generous for a slow machine, bounded when every step waits out its timeout.
+    timeout_s = 120.0 + scenario.n_steps * (step_timeout_s if mode == "lockstep" else 2 * scenario.dt_s)
+    return run_graph(dict(scenario_parameters, **plant), dict(scenario_parameters, **controller),
+                     recorder_parameters, controller_command=controller_command, timeout_s=timeout_s,
+                     progress=progress)

@@ -1,0 +1,337 @@
+"""Plant node: the sampled aeroelastic plant of a scenario, stepped over DDS.
+
+A thin adapter around :func:`flutter_sim.scenario.build_plant` and
+:class:`flutter_sim.plant.DiscretePlant`, running DESIGN.md's "One step of the loop": at step
+k it publishes the measurement y_k (``/flutter/measurement``, noisy), the truth x_k
+(``/flutter/state``) and, in lock-step mode, ``/clock`` = k dt; the controller answers with a
+``FlapCommand`` echoing k; the plant applies it over [k, k+1] (``DiscretePlant.step``: actuator
+limits, process noise). After ``n_steps`` steps it publishes the ``end`` event and exits.
+
+Modes
+    ``lockstep`` (default): step k+1 is integrated as soon as the command answering k arrives,
+    so the run is deterministic and as fast as the graph allows. If none arrives within
+    ``step_timeout_s`` (or no controller is connected at all), the last valid command is held,
+    the step is counted as missed and a ``missed_step`` event is published.
+    ``realtime``: a wall-clock timer steps the plant every ``dt_s``; the latest valid command
+    is applied; a step whose command has not arrived by the next tick is a missed deadline
+    (counted, ``missed_step`` event).
+
+A command that is not finite, or answers a step not measured yet, is rejected: the last valid
+command is held, the rejection is counted and a ``command_rejected`` event is published. A
+non-finite answer to the current step still completes it (in lock-step). An answer to a step
+already completed (missed, or answered before) is counted as late and ignored.
+
+Before step 0 the plant waits (at most ``discovery_timeout_s``) until the controller
+(``wait_for_controller``) and the recorder (``wait_for_recorder``) have matched its topics.
+
+ROS parameters: every field of :class:`flutter_sim.scenario.Scenario` (``preset``, ``flap``,
+``speed_ratio``, ``duration_s``, ...; unset ones take the scenario defaults) and ``mode``,
+``step_timeout_s``, ``discovery_timeout_s``, ``wait_for_controller``, ``wait_for_recorder``,
+``summary_file`` (JSON summary written at the end: steps, missed steps, rejected commands,
+wall time, measurement-to-command latency percentiles). A YAML file in the
+``ros__parameters`` layout is loaded with ``--ros-args --params-file FILE``.
+
+Run: ``python -m flutter_sim.plant_node --ros-args --params-file plant.yaml``.
+"""
+import sys
+
+from flutter_sim.ros_runtime import ShutdownRequested, run_node
+
+LOCKSTEP = "lockstep"
+REALTIME = "realtime"
+MODES = (LOCKSTEP, REALTIME)
+PLANT_DEFAULTS = {
+    "mode": LOCKSTEP,
+    "step_timeout_s": 1.0,
+    "discovery_timeout_s": 30.0,
+    "wait_for_controller": True,
+    "wait_for_recorder": False,
+    "summary_file": "",
+}
+# Parameters every rclpy node may carry.
+_ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+def scenario_and_parameters(node, defaults):
+    """Read a node's scenario and its own parameters.
+
+    The node must be created with ``automatically_declare_parameters_from_overrides=True``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    defaults : dict
+        The node's own parameters and their defaults (declared if not given).
+
+    Returns
+    -------
+    scenario : flutter_sim.scenario.Scenario
+        From the parameters named like its fields.
+    own : dict
+        Values of the parameters in `defaults`.
+
+    Raises
+    ------
+    InputError
+        For an unknown parameter or an invalid scenario.
+    """
+    from dataclasses import fields
+
+    from flutter_sim.errors import InputError
+    from flutter_sim.scenario import Scenario
+
+    scenario_keys = {field.name for field in fields(Scenario)}
+    given = {name: parameter.value for name, parameter in node.get_parameters_by_prefix("").items()}
+    unknown = sorted(set(given) - scenario_keys - set(defaults) - set(_ROS_PARAMETERS))
+    if unknown:
+        raise InputError(f"{node.get_name()}: unknown parameter {unknown[0]!r}; known: "
+                         f"{', '.join(sorted(scenario_keys | set(defaults)))}")
+    own = {}
+    for name, default in defaults.items():
+        if name not in given:
+            node.declare_parameter(name, default)
+        own[name] = node.get_parameter(name).value
+    mapping = {name: value for name, value in given.items() if name in scenario_keys}
+    return Scenario.from_mapping(mapping, source=f"{node.get_name()} parameters"), own
+
+
+def _percentiles_us(latencies_ns):
+    import numpy as np
+
+    if not latencies_ns:
+        return {"p50": None, "p99": None, "max": None}
+    values = np.asarray(latencies_ns, dtype=float) / 1e3
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99)),
+            "max": float(values.max())}
+
+
+def make_plant_node(args):
+    """Build the plant node (heavy imports here, after ``run_node`` set up signals)."""
+    import json
+    import math
+    import time
+
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+
+    from flutter_sim import topics
+    from flutter_sim.errors import InputError
+    from flutter_sim.scenario import build_plant, plant_speed
+
+    measurement_class = topics.MEASUREMENT.message_class()
+    state_class = topics.STATE.message_class()
+    command_class = topics.FLAP_COMMAND.message_class()
+    event_class = topics.EVENTS.message_class()
+    clock_class = topics.CLOCK.message_class()
+
+    class PlantNode(Node):
+        def __init__(self):
+            super().__init__(
+                "flutter_plant", automatically_declare_parameters_from_overrides=True)
+            self.scenario, options = scenario_and_parameters(self, PLANT_DEFAULTS)
+            self.mode = options["mode"]
+            if self.mode not in MODES:
+                raise InputError(f"flutter_plant: mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+            self.step_timeout_ns = int(float(options["step_timeout_s"]) * 1e9)
+            self.discovery_timeout_s = float(options["discovery_timeout_s"])
+            self.wait_for_controller = bool(options["wait_for_controller"])
+            self.wait_for_recorder = bool(options["wait_for_recorder"])
+            self.summary_file = options["summary_file"]
+
+            self.plant = build_plant(self.scenario)
+            self.v_star = float(plant_speed(self.scenario))
+            self.n_steps = self.scenario.n_steps
+            self.dt_ns = int(round(self.scenario.dt_s * 1e9))
+
+            self.measurement_pub = self.create_publisher(
+                measurement_class, topics.MEASUREMENT.name, topics.MEASUREMENT.qos.to_rclpy())
+            self.state_pub = self.create_publisher(state_class, topics.STATE.name, topics.STATE.qos.to_rclpy())
+            self.event_pub = self.create_publisher(event_class, topics.EVENTS.name, topics.EVENTS.qos.to_rclpy())
+            self.clock_pub = (self.create_publisher(clock_class, topics.CLOCK.name, topics.CLOCK.qos.to_rclpy())
+                              if self.mode == LOCKSTEP else None)
+            self.command_sub = self.create_subscription(
+                command_class, topics.FLAP_COMMAND.name, self.on_command, topics.FLAP_COMMAND.qos.to_rclpy())
+
+            # Preallocated messages: per step only the numbers change.
+            self.measurement = measurement_class()
+            self.state = state_class()
+            self.state.reduced_velocity = self.v_star
+            self.clock = clock_class()
+
+            self.k = 0                    # step whose measurement is out, awaiting its command
+            self.answered = -1            # last step a command (valid or rejected) answered
+            self.command = 0.0            # last valid command [rad]
+            self.missed_steps = 0
+            self.rejected_commands = 0
+            self.commands_received = 0
+            self.late_commands = 0
+            self.sent_ns = [0] * self.n_steps   # wall time each measurement was published
+            self.latencies_ns = []
+            self.started = False
+            self.loop_start = None
+            self.discovery_deadline = time.monotonic() + self.discovery_timeout_s
+            self.discovery_timer = self.create_timer(0.01, self.wait_for_peers)
+            self.step_deadline_ns = None
+            self.loop_timer = None
+
+        # -- start -------------------------------------------------------------------------
+        def peers_ready(self):
+            measurement_readers = int(self.wait_for_controller) + int(self.wait_for_recorder)
+            return (self.measurement_pub.get_subscription_count() >= measurement_readers
+                    and (not self.wait_for_controller or self.command_sub.get_publisher_count() >= 1)
+                    and (not self.wait_for_recorder
+                         or (self.state_pub.get_subscription_count() >= 1
+                             and self.event_pub.get_subscription_count() >= 1
+                             and self.count_subscribers(topics.FLAP_COMMAND.name) >= 2)))
+
+        def wait_for_peers(self):
+            if not self.peers_ready():
+                if time.monotonic() > self.discovery_deadline:
+                    raise InputError(
+                        f"flutter_plant: peers not discovered within {self.discovery_timeout_s:g} s "
+                        f"(measurement readers {self.measurement_pub.get_subscription_count()}, "
+                        f"command writers {self.command_sub.get_publisher_count()})")
+                return
+            self.destroy_timer(self.discovery_timer)
+            self.start()
+
+        def start(self):
+            self.started = True
+            self.publish_event(topics.EVENT_START, 0,
+                               f"steps={self.n_steps} mode={self.mode} v_star={self.v_star!r} "
+                               f"flap={self.scenario.flap} seed={self.scenario.seed}")
+            self.loop_start = time.monotonic()
+            self.publish_step()
+            if self.mode == LOCKSTEP:
+                self.loop_timer = self.create_timer(min(0.01, self.step_timeout_ns / 4e9), self.check_timeout)
+            else:
+                self.loop_timer = self.create_timer(self.scenario.dt_s, self.realtime_tick)
+
+        # -- one step ----------------------------------------------------------------------
+        def stamp(self, time_msg, k):
+            """Set a builtin_interfaces/Time to the simulation time k dt."""
+            time_msg.sec, time_msg.nanosec = divmod(k * self.dt_ns, 1_000_000_000)
+
+        def publish_step(self):
+            k = self.k
+            if k == self.plant.perturbation_step and self.scenario.pitch_rate_deg_s != 0.0:
+                self.publish_event(topics.EVENT_PERTURBATION, k,
+                                   f"pitch_rate_deg_s={self.scenario.pitch_rate_deg_s!r}")
+            if self.clock_pub is not None:
+                self.stamp(self.clock.clock, k)
+                self.clock_pub.publish(self.clock)
+            truth = self.plant.truth()
+            state = self.state
+            self.stamp(state.header.stamp, k)
+            state.step = k
+            state.structural_state = truth["structural_state"].tolist()
+            state.aero_state = truth["aero_state"].tolist()
+            state.cl, state.cm, state.c_beta = truth["cl"], truth["cm"], truth["c_beta"]
+            self.state_pub.publish(state)
+            y = self.plant.measure()
+            measurement = self.measurement
+            self.stamp(measurement.header.stamp, k)
+            measurement.step = k
+            measurement.plunge, measurement.pitch, measurement.flap = float(y[0]), float(y[1]), float(y[2])
+            self.sent_ns[k] = time.monotonic_ns()
+            self.measurement_pub.publish(measurement)
+            self.step_deadline_ns = self.sent_ns[k] + self.step_timeout_ns
+
+        def advance(self):
+            """Apply the held command over [k, k+1]; publish step k+1 or end the scenario."""
+            self.plant.step(self.command)
+            self.k += 1
+            if self.k < self.n_steps:
+                self.publish_step()
+            else:
+                self.finish()
+
+        def on_command(self, msg):
+            now_ns = time.monotonic_ns()
+            if not self.started:
+                return
+            self.commands_received += 1
+            step = msg.step
+            if step <= self.answered:
+                # Late (after its step was missed) or repeated: the step is already done.
+                self.late_commands += 1
+                return
+            if step > self.k:
+                self.reject(msg, f"answers step {step} not yet measured (at {self.k})")
+                return
+            self.latencies_ns.append(now_ns - self.sent_ns[step])
+            self.answered = step
+            if math.isfinite(msg.flap_angle):
+                self.command = msg.flap_angle
+            else:
+                self.reject(msg, "not finite")
+            if self.mode == LOCKSTEP:
+                self.advance()
+
+        def reject(self, msg, reason):
+            self.rejected_commands += 1
+            self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
+                               f"step={msg.step} flap_angle={msg.flap_angle!r} reason={reason.replace(' ', '_')}")
+
+        def check_timeout(self):
+            if time.monotonic_ns() > self.step_deadline_ns:
+                self.miss_step()
+                self.advance()
+            # A controller that is gone cannot answer: no need to wait out each step.
+            while self.command_sub.get_publisher_count() == 0:
+                self.miss_step()
+                self.advance()
+
+        def miss_step(self):
+            self.missed_steps += 1
+            self.answered = self.k  # an answer to this step arriving later is late
+            self.publish_event(topics.EVENT_MISSED_STEP, self.k,
+                               f"step={self.k} held_flap_angle={self.command!r}")
+
+        def realtime_tick(self):
+            if self.answered < self.k:
+                self.miss_step()
+            self.advance()
+
+        # -- events and end ----------------------------------------------------------------
+        def publish_event(self, kind, k, detail=""):
+            event = event_class(kind=kind, detail=detail)
+            self.stamp(event.header.stamp, k)
+            self.event_pub.publish(event)
+
+        def finish(self):
+            wall_s = time.monotonic() - self.loop_start
+            summary = {
+                "steps": self.n_steps,
+                "missed_steps": self.missed_steps,
+                "rejected_commands": self.rejected_commands,
+                "commands_received": self.commands_received,
+                "late_commands": self.late_commands,
+                "mode": self.mode,
+                "loop_wall_s": wall_s,
+                "steps_per_s": self.n_steps / wall_s if wall_s > 0 else None,
+                "v_star": self.v_star,
+                "latency_us": _percentiles_us(self.latencies_ns),
+                "scenario": self.scenario.as_dict(),
+            }
+            self.publish_event(
+                topics.EVENT_END, self.n_steps,
+                f"steps={self.n_steps} measurements={self.n_steps} states={self.n_steps} "
+                f"commands_received={self.commands_received} missed_steps={self.missed_steps} "
+                f"rejected_commands={self.rejected_commands}")
+            for publisher in (self.measurement_pub, self.state_pub, self.event_pub):
+                publisher.wait_for_all_acked(Duration(seconds=5))
+            if self.summary_file:
+                with open(self.summary_file, "w", encoding="utf-8") as file:
+                    json.dump(summary, file, indent=1)
+            raise ShutdownRequested(0, f"scenario ended after {self.n_steps} steps")
+
+    return PlantNode()
+
+
+def main():
+    sys.exit(run_node(make_plant_node))
+
+
+if __name__ == "__main__":
+    main()
