@@ -19,14 +19,22 @@ import subprocess  # noqa: E402
 
 import pytest  # noqa: E402
 
+from flutter_sim import ros_runtime  # noqa: E402
+
+# This pytest process runs on an isolated domain of its own: the one `make test` leased for it
+# (the launcher's lock is held by this process), else one leased here for the session. The
+# inherited-domain marker is dropped so that every test's isolated_domain() leases a new id.
+_SESSION_LEASE = ros_runtime.lease_domain()
+os.environ.pop(ros_runtime.INHERITED_DOMAIN_VARIABLE, None)
+os.environ["ROS_DOMAIN_ID"] = str(_SESSION_LEASE.domain_id)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
 
 @pytest.fixture
 def ros_env():
     """Environment for ROS child processes on a domain leased for this test alone."""
-    from flutter_sim.ros_runtime import isolated_domain, ros_environment
-
-    with isolated_domain() as domain_id:
-        yield ros_environment(domain_id, root=ROOT)
+    with ros_runtime.isolated_domain(fresh=True) as domain_id:
+        yield ros_runtime.ros_environment(domain_id, root=ROOT)
 
 
 @pytest.fixture

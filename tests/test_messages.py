@@ -41,7 +41,7 @@ def leaves(fields, prefix=""):
 @pytest.fixture(scope="module")
 def exchange():
     """Run publisher and subscriber once; (sent, received) records keyed by (type, index)."""
-    with isolated_domain() as domain_id:
+    with isolated_domain(fresh=True) as domain_id:
         env = ros_environment(domain_id, root=ROOT)
         children = []
         try:

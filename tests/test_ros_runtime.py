@@ -184,7 +184,7 @@ def test_bad_input_in_node_is_one_line_exit_2(ros_env):
 
 def test_concurrent_runs_on_different_domains_do_not_cross_talk(ros_env, spawn):
     # Both runs use the same topics at the same time; only the domain keeps them apart.
-    with isolated_domain() as other_domain:
+    with isolated_domain(fresh=True) as other_domain:
         assert other_domain != int(ros_env["ROS_DOMAIN_ID"])
         runs = {"run-a": ros_env, "run-b": ros_environment(other_domain, root=ROOT)}
         subscribers = {}

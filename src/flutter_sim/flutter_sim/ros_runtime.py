@@ -225,13 +225,15 @@ class DomainLease:
         self.release()
 
 
-def lease_domain(environ=None):
+def lease_domain(environ=None, fresh=False):
     """Lease a ROS domain id that no other running project process uses.
 
     Parameters
     ----------
     environ : mapping, optional
         Where to look for an inherited domain (default ``os.environ``).
+    fresh : bool, optional
+        Lease a new id even inside a run that has one (a test that needs its own domain).
 
     Returns
     -------
@@ -246,7 +248,7 @@ def lease_domain(environ=None):
     """
     environ = os.environ if environ is None else environ
     inherited = environ.get(INHERITED_DOMAIN_VARIABLE)
-    if inherited:
+    if inherited and not fresh:
         return DomainLease(_checked_domain_id(inherited, INHERITED_DOMAIN_VARIABLE))
     directory = lock_directory()
     ids = list(DOMAIN_IDS)
@@ -266,7 +268,7 @@ def lease_domain(environ=None):
 
 
 @contextlib.contextmanager
-def isolated_domain():
+def isolated_domain(fresh=False):
     """Context manager: lease a domain id (see :func:`lease_domain`), yield it, release it.
 
     Examples
@@ -274,7 +276,7 @@ def isolated_domain():
     >>> with isolated_domain() as domain_id:                      # doctest: +SKIP
     ...     subprocess.run(cmd, env=ros_environment(domain_id))
     """
-    with lease_domain() as lease:
+    with lease_domain(fresh=fresh) as lease:
         yield lease.domain_id
 
 

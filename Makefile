@@ -1,0 +1,29 @@
+# Two commands for a fresh machine: `make demo` and `make test` (each sets up first).
+# Every ROS process runs on a leased, isolated domain (flutter_sim.ros_runtime).
+SHELL := /bin/bash
+RUN := PYTHONPATH=src/flutter_sim .venv/bin/python -m flutter_sim.ros_runtime
+
+.PHONY: setup demo test lock bench clean clean-venv
+
+setup:  ## venv from requirements.lock + colcon build (idempotent, ~1 s when nothing changed)
+	scripts/bootstrap
+
+demo: setup  ## the main job (until the loop exists: the smoke loop of flutter_msgs)
+	scripts/flutter smoke
+
+test: setup  ## every test, on an isolated domain
+	$(RUN) .venv/bin/python -m pytest tests -q
+
+lock:  ## re-resolve requirements.in into requirements.lock (needs the package index)
+	scripts/lock $(if $(wildcard .venv/bin/python),.venv/bin/python,python3.11)
+
+bench: setup  ## speed measurements (each script prints ratios against its own baseline)
+	@shopt -s nullglob; scripts=(bench/*.py); \
+	if [ $${#scripts[@]} -eq 0 ]; then echo "bench: no scripts in bench/"; fi; \
+	for script in "$${scripts[@]}"; do echo "== $$script"; $(RUN) .venv/bin/python "$$script" || exit 1; done
+
+clean:  ## build outputs and caches (keeps .venv)
+	rm -rf ros_ws/build ros_ws/install ros_ws/log ros_ws/.bootstrap.lock cache .pytest_cache
+
+clean-venv: clean  ## also the virtual environment
+	rm -rf .venv
