@@ -1,0 +1,178 @@
+"""``flutter design``: LQG design, closed-loop flutter (fixed and scheduled), pitch-rate perturbation.
+
+Per flap kind: the open-loop flutter speed, the closed-loop flutter speed of the compensator
+designed once at ``--design-speed-ratio`` times the open-loop flutter speed and held fixed, and
+of one redesigned at every speed (the upper bound; null when it stays stable over the whole
+scan, whose top is reported), the increases in percent, and the response to an initial
+pitch-rate perturbation above the open-loop flutter speed, open vs closed loop (paper Fig. 15/16)
+with the fixed design run as the sampled-data compensator at the plant rate.
+"""
+import json
+import math
+import os
+
+import numpy as np
+from tqdm import tqdm
+
+from flutter_sim import flaps
+from flutter_sim.errors import InputError
+from flutter_sim.scenario import Scenario, open_loop_flutter, scenario_model
+
+from .. import closed_loop, lqg
+from ..builtin import make_controller
+from ..simulation import plot_responses, simulate
+
+HELP = "LQG compensator per flap: closed-loop flutter speed (fixed/scheduled) and perturbation response"
+
+
+def add_scenario_source_arguments(parser):
+    """--preset / --params / --mach, shared by design, simulate and report."""
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--preset", help="structural preset (default karpel1981)")
+    source.add_argument("--params", metavar="FILE", help="structural parameter YAML file")
+    parser.add_argument("--mach", type=float, default=0.0, help="Mach number (default 0)")
+
+
+def add_arguments(parser):
+    add_scenario_source_arguments(parser)
+    parser.add_argument("--flap", default="all", help=f"flap kind ({', '.join(flaps.FLAP_KINDS)}) or all (default)")
+    parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT, help="state weight, Q = q E (default 10)")
+    parser.add_argument("--r", type=float, default=lqg.DEFAULT_CONTROL_WEIGHT, help="control weight R (default 1)")
+    parser.add_argument("--design-speed-ratio", type=float, default=closed_loop.DEFAULT_DESIGN_SPEED_RATIO,
+                        help="fixed design at this ratio times the open-loop flutter speed (default 1.0)")
+    parser.add_argument("--perturbation-speed-ratio", type=float, default=1.05,
+                        help="speed of the pitch-rate perturbation run, ratio to the open-loop flutter speed (default 1.05)")
+    parser.add_argument("--pitch-rate", type=float, default=5.0, metavar="DEG_S",
+                        help="initial pitch-rate perturbation (default 5 deg/s)")
+    parser.add_argument("--duration", type=float, default=1.0, metavar="S", help="perturbation run length (default 1 s)")
+    parser.add_argument("--json", action="store_true", help="machine-readable output")
+    parser.add_argument("--plot", metavar="DIR", help="write root-locus and response figures (PNG) to DIR")
+
+
+def _check_positive(value, option):
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{option} must be a positive number, got {value}")
+
+
+def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_dir=None):
+    """Closed-loop flutter and perturbation summary of one flap configuration.
+
+    Parameters
+    ----------
+    base : flutter_sim.scenario.Scenario
+        Section, flap, Mach and the perturbation settings (pitch rate, duration).
+    q, r : float
+        LQR weights.
+    design_speed_ratio, perturbation_speed_ratio : float
+        Ratios to the open-loop flutter speed.
+    plot_dir : str, optional
+        Directory for ``root_locus_<flap>.png`` and ``perturbation_<flap>.png``.
+
+    Returns
+    -------
+    dict
+        JSON-ready summary (speeds in v*).
+    """
+    low, high = closed_loop.SPEED_RANGE_RATIOS
+    if not low < design_speed_ratio < high:
+        raise InputError(f"--design-speed-ratio must lie in ({low}, {high}), got {design_speed_ratio}")
+    model = scenario_model(base)
+    open_loop = open_loop_flutter(base)
+    result = closed_loop.closed_loop_flutter(model, open_loop, q, r, design_speed_ratio)
+    scenario = base.with_changes(speed_ratio=perturbation_speed_ratio)
+    open_run = simulate(scenario, make_controller("none", scenario))
+    closed_run = simulate(scenario, make_controller(
+        {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio}, scenario))
+    open_metrics, closed_metrics = open_run.metrics(), closed_run.metrics()
+    if plot_dir is not None:
+        design = closed_loop.design_at(model, result.design_speed, q, r)
+        v_grid = open_loop.flutter_speed * np.linspace(low, min(high, 2.0), 60)
+        closed_loop.plot_closed_loop_root_locus(
+            model, design, v_grid, os.path.join(plot_dir, f"root_locus_{base.flap}.png"),
+            title=f"{base.flap} flap, Mach {base.mach:g}: open loop vs fixed LQG (q={q:g}, r={r:g})",
+            result=result)
+        plot_responses([open_run, closed_run], os.path.join(plot_dir, f"perturbation_{base.flap}.png"),
+                       title=f"{base.flap} flap, v* = {open_run.v_star:.4f} "
+                             f"({perturbation_speed_ratio:g} v*_f), pitch rate {base.pitch_rate_deg_s:g} deg/s")
+    return {
+        "flap": base.flap,
+        "open_loop_flutter_speed": open_loop.flutter_speed,
+        "open_loop_unstable_mode": open_loop.unstable_mode,
+        "design_speed": result.design_speed,
+        "closed_loop_flutter_speed_fixed": result.fixed.speed,
+        "closed_loop_mode_fixed": result.fixed.mode,
+        "fixed_unstable_below": result.fixed_lower_limit,
+        "closed_loop_flutter_speed_scheduled": result.scheduled.speed,
+        "scan_top_speed": result.scheduled.searched_up_to,
+        "increase_percent_fixed": result.increase_percent_fixed,
+        "increase_percent_scheduled": result.increase_percent_scheduled,
+        "perturbation": {
+            "speed": closed_run.v_star,
+            "speed_ratio": perturbation_speed_ratio,
+            "pitch_rate_deg_s": base.pitch_rate_deg_s,
+            "max_flap_deg": closed_metrics.max_flap_deg,
+            "max_flap_command_deg": closed_metrics.max_flap_command_deg,
+            "settling_time_s": closed_metrics.settling_time_s,
+            "closed_loop_growth_rate": closed_metrics.growth_rate_per_s,
+            "open_loop_growth_rate": open_metrics.growth_rate_per_s,
+            "open_loop_peak_pitch_deg": open_metrics.peak_pitch_deg,
+            "closed_loop_peak_pitch_deg": closed_metrics.peak_pitch_deg,
+            "closed_loop_peak_plunge": closed_metrics.peak_plunge,
+        },
+    }
+
+
+def _fmt(value, spec=".4f"):
+    return "none found" if value is None else format(value, spec)
+
+
+def format_table(results):
+    """Human-readable lines of `design_flap` results."""
+    lines = []
+    for res in results:
+        p = res["perturbation"]
+        scheduled = (f"{res['closed_loop_flutter_speed_scheduled']:.4f}"
+                     if res["closed_loop_flutter_speed_scheduled"] is not None
+                     else f"> {res['scan_top_speed']:.4f} (stable over the scan)")
+        lines += [
+            f"{res['flap']}:",
+            f"  open_loop_flutter_speed           {res['open_loop_flutter_speed']:.4f} ({res['open_loop_unstable_mode']} mode)",
+            f"  design_speed                      {res['design_speed']:.4f}",
+            f"  closed_loop_flutter_speed_fixed   {_fmt(res['closed_loop_flutter_speed_fixed'])}"
+            f"  (+{_fmt(res['increase_percent_fixed'], '.1f')} %)",
+            f"  closed_loop_flutter_speed_scheduled {scheduled}"
+            + ("" if res["increase_percent_scheduled"] is None else f"  (+{res['increase_percent_scheduled']:.1f} %)"),
+        ]
+        if res["fixed_unstable_below"] is not None:
+            lines.append(f"  fixed design also unstable at v* <= {res['fixed_unstable_below']:.4f}")
+        settle = "not settled" if p["settling_time_s"] is None else f"{p['settling_time_s']:.3f} s"
+        lines.append(f"  perturbation at v* {p['speed']:.4f}: max |beta| {p['max_flap_deg']:.2f} deg, "
+                     f"settling {settle}, open-loop growth {_fmt(p['open_loop_growth_rate'], '.2f')} 1/s")
+    return "\n".join(lines)
+
+
+def run(args):
+    for value, option in ((args.q, "--q"), (args.r, "--r"), (args.design_speed_ratio, "--design-speed-ratio"),
+                          (args.perturbation_speed_ratio, "--perturbation-speed-ratio"),
+                          (args.duration, "--duration")):
+        _check_positive(value, option)
+    kinds = flaps.resolve_flap_kinds(args.flap)
+    if args.plot is not None:
+        try:
+            os.makedirs(args.plot, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"--plot: cannot create directory {args.plot}: {exc.strerror}") from None
+    results = []
+    for kind in tqdm(kinds, desc="design", unit="flap", disable=None, leave=False):
+        base = Scenario.from_mapping({
+            "preset": args.preset, "params_file": args.params, "flap": kind, "mach": args.mach,
+            "pitch_rate_deg_s": args.pitch_rate, "duration_s": args.duration}, source="options")
+        results.append(design_flap(base, args.q, args.r, args.design_speed_ratio,
+                                   args.perturbation_speed_ratio, args.plot))
+    summary = {"mach": args.mach, "q": args.q, "r": args.r, "design_speed_ratio": args.design_speed_ratio,
+               "flaps": {res["flap"]: res for res in results}}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_table(results))
+    return 0

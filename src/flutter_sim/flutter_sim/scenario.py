@@ -1,0 +1,203 @@
+"""Scenarios of the closed loop and the plant they build.
+
+A scenario says which section (preset or parameter file), flap and Mach number, at which speed
+(v*, or a ratio to the open-loop flutter speed), sampled how (dt_s), with which noise, actuator
+limits and pitch-rate perturbation, for how long. It is independent of the controller.
+`build_plant(scenario)` is the one place the plant is built: the offline simulation and the ROS
+plant node both call it, so they run the same code.
+
+Mapping form (YAML or CLI), all keys optional::
+
+    preset: karpel1981        # or params_file: path.yaml (not both)
+    flap: plain               # plain | morph2 | morph3 | morph4
+    mach: 0.0
+    speed_ratio: 1.05         # v* / v*_f(open loop); or speed: 0.5 (v*), not both
+    dt_s: 0.001
+    process_noise: 0.0        # intensity of white noise on every state, per unit tau
+    measurement_noise: 0.0    # std of each sample of [h/b, alpha (rad), beta (rad)]
+    seed: 0
+    pitch_rate_deg_s: 5.0     # initial pitch-rate perturbation (paper Fig. 15/16)
+    perturbation_time_s: 0.0
+    duration_s: 1.0
+    flap_angle_limit_deg: null
+    flap_rate_limit_deg_s: null
+"""
+from dataclasses import asdict, dataclass, fields, replace
+import functools
+import math
+from typing import Optional
+
+from . import flaps, structure
+from .aeroelastic import build_model
+from .errors import InputError
+from .flutter import find_flutter
+from .plant import DiscretePlant, PlantConfig
+
+# Open-loop flutter is searched over this v* range (karpel1981: v*_f ~ 0.48; the paper: 0.59).
+OPEN_LOOP_SPEED_RANGE = (0.05, 2.0)
+DEFAULT_SPEED_RATIO = 1.05
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop (or open-loop) run; see the module docstring for the fields.
+
+    Exactly one of ``speed`` (v*) and ``speed_ratio`` (to the open-loop flutter speed) is set;
+    the constructor defaults to ``speed_ratio = 1.05``.
+    """
+
+    preset: Optional[str] = None
+    params_file: Optional[str] = None
+    flap: str = "plain"
+    mach: float = 0.0
+    speed: Optional[float] = None
+    speed_ratio: Optional[float] = None
+    dt_s: float = 1e-3
+    process_noise: float = 0.0
+    measurement_noise: float = 0.0
+    seed: int = 0
+    pitch_rate_deg_s: float = 5.0
+    perturbation_time_s: float = 0.0
+    duration_s: float = 1.0
+    flap_angle_limit_deg: Optional[float] = None
+    flap_rate_limit_deg_s: Optional[float] = None
+
+    def __post_init__(self):
+        if self.preset is not None and self.params_file is not None:
+            raise InputError("scenario: give either preset or params_file, not both")
+        if self.preset is not None and self.preset not in structure.PRESET_NAMES:
+            raise InputError(f"scenario.preset: unknown preset {self.preset!r}; "
+                             f"known: {', '.join(structure.PRESET_NAMES)}")
+        if self.flap not in flaps.FLAP_KINDS:
+            raise InputError(f"scenario.flap: unknown flap kind {self.flap!r}; "
+                             f"known: {', '.join(flaps.FLAP_KINDS)}")
+        if self.speed is not None and self.speed_ratio is not None:
+            raise InputError("scenario: give either speed or speed_ratio, not both")
+        if self.speed is None and self.speed_ratio is None:
+            object.__setattr__(self, "speed_ratio", DEFAULT_SPEED_RATIO)
+        _check_number(self, "mach", minimum=0.0, below=1.0)
+        for name in ("speed", "speed_ratio", "dt_s", "duration_s", "flap_angle_limit_deg",
+                     "flap_rate_limit_deg_s"):
+            if getattr(self, name) is not None:
+                _check_number(self, name, minimum=0.0, strict=True)
+        for name in ("process_noise", "measurement_noise", "perturbation_time_s"):
+            _check_number(self, name, minimum=0.0)
+        _check_number(self, "pitch_rate_deg_s")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError(f"scenario.seed must be a non-negative integer, got {self.seed!r}")
+        if self.duration_s < self.dt_s:
+            raise InputError(f"scenario.duration_s ({self.duration_s}) is shorter than dt_s ({self.dt_s})")
+        if self.perturbation_time_s >= self.duration_s:
+            raise InputError(f"scenario.perturbation_time_s ({self.perturbation_time_s}) is not "
+                             f"inside the run (duration_s = {self.duration_s})")
+
+    @classmethod
+    def from_mapping(cls, mapping, source="scenario"):
+        """Scenario from a mapping (parsed YAML, CLI options); unknown keys are errors.
+
+        Parameters
+        ----------
+        mapping : dict
+        source : str
+            Named in error messages (e.g. the file name).
+        """
+        if mapping is None:
+            mapping = {}
+        if not isinstance(mapping, dict):
+            raise InputError(f"{source}: a scenario must be a mapping, got {type(mapping).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise InputError(f"{source}: unknown scenario key {unknown[0]!r}; known: {', '.join(sorted(known))}")
+        try:
+            return cls(**mapping)
+        except InputError as exc:
+            raise InputError(f"{source}: {exc}") from None
+
+    def as_dict(self):
+        return asdict(self)
+
+    def with_changes(self, **changes):
+        """A copy with some fields replaced (validated again)."""
+        if "speed" in changes and changes["speed"] is not None:
+            changes.setdefault("speed_ratio", None)
+        if "speed_ratio" in changes and changes["speed_ratio"] is not None:
+            changes.setdefault("speed", None)
+        return replace(self, **changes)
+
+    @property
+    def n_steps(self):
+        """Number of plant steps, round(duration_s / dt_s)."""
+        return int(round(self.duration_s / self.dt_s))
+
+    @property
+    def perturbation_step(self):
+        """Plant step at which the pitch-rate perturbation is applied."""
+        return int(round(self.perturbation_time_s / self.dt_s))
+
+
+def _check_number(scenario, name, minimum=None, strict=False, below=None):
+    value = getattr(scenario, name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"scenario.{name} must be a finite number, got {value!r}")
+    if minimum is not None and (value < minimum or (strict and value == minimum)):
+        relation = ">" if strict else ">="
+        raise InputError(f"scenario.{name} must be {relation} {minimum:g}, got {value!r}")
+    if below is not None and value >= below:
+        raise InputError(f"scenario.{name} must be < {below:g}, got {value!r}")
+    object.__setattr__(scenario, name, float(value))
+
+
+def scenario_parameters(scenario):
+    """The scenario's `structure.SectionParameters` (preset, parameter file or default preset)."""
+    return structure.resolve_parameters(preset=scenario.preset, params_file=scenario.params_file)
+
+
+@functools.lru_cache(maxsize=16)
+def _model(params, flap, mach):
+    return build_model(params, flap, mach)
+
+
+def scenario_model(scenario):
+    """The coupled aeroelastic model of the scenario's section, flap and Mach (cached)."""
+    return _model(scenario_parameters(scenario), scenario.flap, scenario.mach)
+
+
+@functools.lru_cache(maxsize=16)
+def _open_loop_flutter(params, flap, mach):
+    model = _model(params, flap, mach)
+    result = find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu)
+    if result is None:
+        raise InputError(f"no open-loop flutter of the {flap} flap at Mach {mach:g} for v* in "
+                         f"{OPEN_LOOP_SPEED_RANGE}; give the speed as v* (speed) instead")
+    return result
+
+
+def open_loop_flutter(scenario):
+    """Open-loop `flutter.FlutterResult` of the scenario's model (cached per section/flap/Mach)."""
+    return _open_loop_flutter(scenario_parameters(scenario), scenario.flap, scenario.mach)
+
+
+def plant_speed(scenario):
+    """The scenario's v*: ``speed``, or ``speed_ratio`` times the open-loop flutter speed."""
+    if scenario.speed is not None:
+        return scenario.speed
+    return scenario.speed_ratio * open_loop_flutter(scenario).flutter_speed
+
+
+def plant_config(scenario):
+    """The `PlantConfig` of the scenario (noise, seed, limits, perturbation)."""
+    return PlantConfig(
+        dt_s=scenario.dt_s, process_noise_intensity=scenario.process_noise,
+        measurement_noise_std=scenario.measurement_noise, seed=scenario.seed,
+        flap_angle_limit_rad=(None if scenario.flap_angle_limit_deg is None
+                              else math.radians(scenario.flap_angle_limit_deg)),
+        flap_rate_limit_rad_s=(None if scenario.flap_rate_limit_deg_s is None
+                               else math.radians(scenario.flap_rate_limit_deg_s)),
+        pitch_rate_perturbation_rad_s=math.radians(scenario.pitch_rate_deg_s),
+        perturbation_step=scenario.perturbation_step)
+
+
+def build_plant(scenario):
+    """The `DiscretePlant` of the scenario, reset to step 0."""
+    return DiscretePlant(scenario_model(scenario), plant_speed(scenario), plant_config(scenario))
