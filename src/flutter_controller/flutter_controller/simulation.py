@@ -110,7 +110,7 @@ def simulate(scenario, controller, plant=None, progress=False):
     measurements = np.empty((n, 3))
     commands = np.empty(n)
     applied = np.empty(n)
-    for k in tqdm(range(n), desc=f"simulate {controller.name}", unit="step", disable=not progress,
+    for k in tqdm(range(n), desc=f"simulate {controller.name}", unit="step", disable=None if progress else True,
                   leave=False):
         states[k] = plant.state
         y = plant.measure()

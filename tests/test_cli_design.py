@@ -1,0 +1,74 @@
+"""design / simulate CLI: JSON results for karpel1981 (every flap), one-line errors with exit 2."""
+import json
+
+import pytest
+
+from flutter_controller.cli.main import main
+
+
+@pytest.fixture(scope="module")
+def design_all(tmp_path_factory):
+    plots = tmp_path_factory.mktemp("design_plots")
+    import contextlib
+    import io
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["design", "--preset", "karpel1981", "--flap", "all", "--json", "--plot", str(plots)])
+    return code, json.loads(out.getvalue()), plots
+
+
+def test_design_json_reports_closed_loop_above_open_loop_for_every_flap(design_all):
+    code, summary, _ = design_all
+    assert code == 0
+    assert set(summary["flaps"]) == {"plain", "morph2", "morph3", "morph4"}
+    for flap, res in summary["flaps"].items():
+        v_open = res["open_loop_flutter_speed"]
+        fixed = res["closed_loop_flutter_speed_fixed"]
+        scheduled = res["closed_loop_flutter_speed_scheduled"]
+        assert fixed is not None and fixed > v_open, flap
+        # Scheduled: null means stable over the whole scan, whose top lies above the fixed limit.
+        assert (scheduled if scheduled is not None else res["scan_top_speed"]) >= fixed, flap
+        assert res["increase_percent_fixed"] == pytest.approx(100 * (fixed / v_open - 1))
+        p = res["perturbation"]
+        assert p["speed"] == pytest.approx(1.05 * v_open)
+        assert p["open_loop_growth_rate"] > 0 and p["closed_loop_growth_rate"] < 0
+        assert p["settling_time_s"] is not None and p["max_flap_deg"] > 0
+
+
+def test_design_writes_figures(design_all):
+    _, _, plots = design_all
+    names = sorted(p.name for p in plots.iterdir())
+    assert "root_locus_plain.png" in names and "perturbation_morph4.png" in names
+    assert (plots / "root_locus_plain.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_simulate_json_and_csv(tmp_path, capsys):
+    csv_path = tmp_path / "run.csv"
+    assert main(["simulate", "--flap", "plain", "--speed-ratio", "1.05", "--duration", "0.3",
+                 "--controller", "none", "--csv", str(csv_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["controller"] == "none" and summary["scenario"]["duration_s"] == 0.3
+    assert len(csv_path.read_text().splitlines()) == 301
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["design", "--q", "-1"], "--q must be a positive number"),
+    (["design", "--r", "0"], "--r must be a positive number"),
+    (["design", "--flap", "morph7"], "morph7"),
+    (["design", "--design-speed-ratio", "5"], "--design-speed-ratio must lie in"),
+    (["design", "--duration", "nan"], "--duration"),
+    (["design", "--preset", "nope"], "nope"),
+    (["simulate", "--controller", "pid"], "unknown controller 'pid'"),
+    (["simulate", "--speed", "-0.3"], "scenario.speed must be > 0"),
+    (["simulate", "--controller", "none", "--q", "3"], "--controller lqg only"),
+    (["simulate", "--scenario", "/nonexistent/s.yaml"], "No such file"),
+    (["simulate", "--seed", "x"], "invalid int value"),
+])
+def test_bad_options_give_one_line_and_exit_2(argv, message, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse type errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
