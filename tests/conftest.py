@@ -65,7 +65,7 @@ def spawn():
 
 def smoke_command(role, label, count=3):
     """Command line of one side of ``flutter smoke`` printing JSON records."""
-    return [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "flutter_controller.cli", "smoke", "--json",
+    return [os.path.join(ROOT, ".venv", "bin", "python"), "-m", "flutter_controller.cli.smoke", "--json",
             "--label", label, "--count", str(count), "--timeout", "20", "--role", role]
 
 

@@ -6,6 +6,7 @@ once it has all of them. The sample values exercise the edges of each field type
 maximum, subnormal and infinite doubles, -0.0, empty and long arrays, UTF-8 strings), so the
 same roles serve as the transport test (tests/test_messages.py).
 """
+import argparse
 import json
 import math
 import subprocess
@@ -192,7 +193,7 @@ def _run_both(args):
         env = ros_environment(lease.domain_id)
         common = ["--count", str(args.count), "--rate", str(args.rate), "--timeout", str(args.timeout),
                   "--label", args.label] + (["--json"] if args.json else [])
-        command = [sys.executable, "-m", "flutter_controller.cli", "smoke"]
+        command = [sys.executable, "-m", "flutter_controller.cli.smoke"]
         if not args.json:
             print(f"smoke: ROS domain {lease.domain_id}, discovery localhost only, "
                   f"{args.count} messages of each of {len(SMOKE_TOPICS)} flutter_msgs types", flush=True)
@@ -236,3 +237,17 @@ def run(args):
         return _run_both(args)
     factory = _publisher_node if args.role == "publisher" else _subscriber_node
     return run_node(lambda ros_args: factory(args), [f"flutter smoke --role {args.role}"])
+
+
+if __name__ == "__main__":
+    # The smoke processes start here rather than through the dispatcher, which imports every
+    # subcommand (and so numpy, scipy, control) before it runs one.
+    smoke_parser = argparse.ArgumentParser(prog="flutter smoke", description=HELP)
+    add_arguments(smoke_parser)
+    from flutter_sim.errors import InputError
+
+    try:
+        sys.exit(run(smoke_parser.parse_args()))
+    except InputError as exc:
+        print(f"flutter smoke: error: {exc}", file=sys.stderr)
+        sys.exit(2)
