@@ -240,7 +240,7 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
         controller_command = node_command(CONTROLLER, parameter_file(CONTROLLER, controller_parameters))
     supervisor.start(CONTROLLER, list(controller_command))
     supervisor.start(PLANT, node_command(PLANT, parameter_file(PLANT, plant_parameters)))
-    report("running")
+    report("running (" + ", ".join(f"{name} pid {child.pid}" for name, child in supervisor.children.items()) + ")")
 
     deadline = time.monotonic() + discovery_timeout_s + timeout_s
     while supervisor.running(PLANT):
@@ -396,9 +396,14 @@ def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, c
         See :func:`run_graph`.
     """
     from flutter_sim.plant_node import PLANT_DEFAULTS
+    from flutter_sim.scenario import plant_speed
 
     from .controller_node import CONTROLLER_DEFAULTS
 
+    # Build (or load) the model and the open-loop flutter speed here once: the plant and the
+    # controller then find the ROM in the cache instead of both building it at the same time,
+    # and a scenario without flutter fails before any process starts.
+    plant_speed(scenario)
     plant = dict(plant or {})
     controller = dict(controller or {})
     mode = plant.get("mode", controller.get("mode", PLANT_DEFAULTS["mode"]))

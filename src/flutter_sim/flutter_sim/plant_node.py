@@ -222,7 +222,10 @@ def make_plant_node(args):
                 self.clock_pub.publish(self.clock)
             truth = self.plant.truth()
             state = self.state
-            self.stamp(state.header.stamp, k)
+            if self.mode == LOCKSTEP:
+                self.stamp(state.header.stamp, k)
+            else:  # flutter_msgs: real-time samples carry the wall-clock time
+                state.header.stamp = self.get_clock().now().to_msg()
             state.step = k
             state.structural_state = truth["structural_state"].tolist()
             state.aero_state = truth["aero_state"].tolist()
@@ -230,7 +233,7 @@ def make_plant_node(args):
             self.state_pub.publish(state)
             y = self.plant.measure()
             measurement = self.measurement
-            self.stamp(measurement.header.stamp, k)
+            measurement.header.stamp = state.header.stamp
             measurement.step = k
             measurement.plunge, measurement.pitch, measurement.flap = float(y[0]), float(y[1]), float(y[2])
             self.sent_ns[k] = time.monotonic_ns()
@@ -314,13 +317,16 @@ def make_plant_node(args):
                 "latency_us": _percentiles_us(self.latencies_ns),
                 "scenario": self.scenario.as_dict(),
             }
+            # Reliable delivery of the last samples before the end event, and of the end event
+            # before the process (and its writers) goes.
+            for publisher in (self.measurement_pub, self.state_pub):
+                publisher.wait_for_all_acked(Duration(seconds=5))
             self.publish_event(
                 topics.EVENT_END, self.n_steps,
                 f"steps={self.n_steps} measurements={self.n_steps} states={self.n_steps} "
                 f"commands_received={self.commands_received} missed_steps={self.missed_steps} "
                 f"rejected_commands={self.rejected_commands}")
-            for publisher in (self.measurement_pub, self.state_pub, self.event_pub):
-                publisher.wait_for_all_acked(Duration(seconds=5))
+            self.event_pub.wait_for_all_acked(Duration(seconds=5))
             if self.summary_file:
                 with open(self.summary_file, "w", encoding="utf-8") as file:
                     json.dump(summary, file, indent=1)

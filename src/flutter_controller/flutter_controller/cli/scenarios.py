@@ -1,0 +1,108 @@
+"""``flutter scenarios``: the pitch-rate perturbation matrix on the ROS 2 graph.
+
+Every flap kind, open loop (``none``) and closed loop (``lqg``), above each flap's own
+open-loop flutter speed (``--speed-ratio``, default 1.1): one lock-step graph run and one bag
+each. The table is computed from the bags (read back with `flutter_sim.bag`): max |beta| and
+|beta_c|, the 5 % settling time of a decaying response or the growth rate of a diverging one,
+and the missed steps. One PNG per flap kind overlays its open- and closed-loop histories.
+"""
+import json
+import os
+import sys
+import time
+
+HELP = ("run the pitch-rate perturbation matrix (4 flap kinds x open/closed loop) on the ROS 2 "
+        "graph, one bag each; print a table computed from the bags")
+LOOPS = (("open", "none"), ("closed", "lqg"))
+
+
+def add_arguments(parser):
+    parser.add_argument("--config", help="YAML parameter file in the ros__parameters layout (as for launch)")
+    parser.add_argument("--flaps", default="all", help="all (default) or one flap kind")
+    parser.add_argument("--speed-ratio", type=float, default=1.1,
+                        help="speed over each flap's open-loop flutter speed (default 1.1)")
+    parser.add_argument("--duration", type=float, default=1.0, help="scenario duration [s] (default 1)")
+    parser.add_argument("--seed", type=int, help="noise seed")
+    parser.add_argument("--out", help="directory for the bags (default bags/scenarios_<UTC time>)")
+    parser.add_argument("--figures", help="directory for the PNGs (default <out>/figures)")
+    parser.add_argument("--json", action="store_true", help="print the table rows as JSON")
+
+
+def response_cell(metrics):
+    """'settles in 0.123 s', 'grows 4.56 /s' or 'decays 1.2 /s' (not settled in the record)."""
+    if metrics["settling_time_s"] is not None:
+        return f"settles {metrics['settling_time_s']:.3f} s"
+    rate = metrics["growth_rate_per_s"]
+    if rate is None:
+        return "-"
+    return f"{'grows' if rate > 0 else 'decays'} {abs(rate):.3g} /s"
+
+
+def format_table(rows):
+    """Text table of the matrix, one line per run."""
+    header = ("flap", "loop", "max|beta| deg", "max|beta_c| deg", "response", "missed")
+    cells = [(r["flap"], r["loop"], f"{r['max_flap_deg']:.3f}", f"{r['max_flap_command_deg']:.3f}",
+              response_cell(r), str(r["missed_steps"])) for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(header)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
+    return "\n".join(lines)
+
+
+def run(args):
+    from tqdm import tqdm
+
+    from flutter_sim.bag.loop import read_loop
+    from flutter_sim.bag.metrics import series_metrics
+    from flutter_sim.bag.plot import plot_histories
+    from flutter_sim.flaps import resolve_flap_kinds
+    from flutter_sim.ros_runtime import project_paths
+
+    from ..launcher import Interrupted, graph_parameters, load_config, run_scenario
+
+    flap_kinds = resolve_flap_kinds(args.flaps)
+    config = load_config(args.config) if args.config else {}
+    for section in config.values():
+        for key in ("flap", "controller", "speed", "speed_ratio"):  # the matrix sets these
+            section.pop(key, None)
+    overrides = {"speed_ratio": args.speed_ratio, "duration_s": args.duration, "seed": args.seed,
+                 "mode": "lockstep"}
+    base, plant, controller, recorder = graph_parameters(config, overrides, source=args.config or "scenarios")
+    out = args.out or os.path.join(project_paths().root, "bags",
+                                   "scenarios_" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()))
+    figures = args.figures or os.path.join(out, "figures")
+    os.makedirs(out, exist_ok=True)
+    rows, series = [], {}
+    runs = [(flap, loop, name) for flap in flap_kinds for loop, name in LOOPS]
+    try:
+        for flap, loop, name in tqdm(runs, desc="scenarios", unit="run", file=sys.stderr):
+            scenario = base.with_changes(flap=flap)
+            summary = run_scenario(scenario, os.path.join(out, f"{flap}_{loop}"), plant=plant,
+                                   controller=dict(controller, controller=name), recorder=recorder)
+            loop_series = read_loop(summary["bag"])
+            series[flap, loop] = loop_series
+            metrics = series_metrics(loop_series)
+            rows.append({"flap": flap, "loop": loop, "controller": name, "bag": summary["bag"],
+                         "v_star": summary["v_star"], "max_flap_deg": metrics["max_flap_deg"],
+                         "max_flap_command_deg": metrics["max_flap_command_deg"],
+                         "settling_time_s": metrics["settling_time_s"],
+                         "growth_rate_per_s": metrics["growth_rate_per_s"],
+                         "diverging": metrics["diverging"], "missed_steps": summary["missed_steps"],
+                         "wall_s": summary["wall_s"]})
+    except Interrupted as exc:
+        print(f"flutter scenarios: {exc}; children stopped, bags so far in {out}", file=sys.stderr)
+        return 128 + exc.signum
+    pngs = []
+    for flap in flap_kinds:
+        pngs.append(plot_histories([series[flap, loop] for loop, _ in LOOPS],
+                                   os.path.join(figures, f"{flap}_open_vs_closed.png"),
+                                   labels=[f"{flap} {loop} loop" for loop, _ in LOOPS],
+                                   title=f"{flap} flap, {args.speed_ratio:g} x open-loop flutter speed, "
+                                         f"{base.pitch_rate_deg_s:g} deg/s pitch-rate perturbation"))
+    if args.json:
+        print(json.dumps({"rows": rows, "bags": out, "figures": pngs}, indent=1))
+    else:
+        print(format_table(rows))
+        print(f"bags: {out}")
+        print(f"figures: {figures}")
+    return 0
