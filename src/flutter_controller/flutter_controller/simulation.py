@@ -123,7 +123,7 @@ def simulate(scenario, controller, plant=None, progress=False):
         v_star=plant.v_star, controller=controller.name, perturbation_step=plant.perturbation_step)
 
 
-def plot_responses(results, path, title=""):
+def plot_responses(results, path, title="", labels=None):
     """Figure of h/b, alpha, beta and beta_c over time (paper Fig. 15/16), one line per result.
 
     Parameters
@@ -132,6 +132,8 @@ def plot_responses(results, path, title=""):
     path : str
         PNG file.
     title : str
+    labels : sequence of str, optional
+        Legend entries (default: the controller names).
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -139,11 +141,12 @@ def plot_responses(results, path, title=""):
 
     fig, axes = plt.subplots(4, 1, figsize=(7.5, 8.5), sharex=True)
     labels = ("h / b", "alpha [deg]", "beta [deg]", "beta_c [deg]")
-    for result in results:
+    labels = [r.controller for r in results] if labels is None else labels
+    for result, label in zip(results, labels):
         series = (result.plunge, np.degrees(result.pitch), np.degrees(result.flap),
                   np.degrees(result.applied_command))
         for ax, values in zip(axes, series):
-            ax.plot(result.time_s, values, lw=1.0, label=result.controller)
+            ax.plot(result.time_s, values, lw=1.0, label=label)
     for ax, label in zip(axes, labels):
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)

@@ -4,8 +4,8 @@ Per flap kind: the open-loop flutter speed, the closed-loop flutter speed of the
 designed once at ``--design-speed-ratio`` times the open-loop flutter speed and held fixed, and
 of one redesigned at every speed (the upper bound; null when it stays stable over the whole
 scan, whose top is reported), the increases in percent, and the response to an initial
-pitch-rate perturbation above the open-loop flutter speed, open vs closed loop (paper Fig. 15/16)
-with the fixed design run as the sampled-data compensator at the plant rate.
+pitch-rate perturbation above the open-loop flutter speed (paper Fig. 15/16): open loop, the
+sampled-data compensator designed at that speed, and the fixed design, at the plant rate.
 """
 import json
 import math
@@ -81,17 +81,22 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
     result = closed_loop.closed_loop_flutter(model, open_loop, q, r, design_speed_ratio)
     scenario = base.with_changes(speed_ratio=perturbation_speed_ratio)
     open_run = simulate(scenario, make_controller("none", scenario))
-    closed_run = simulate(scenario, make_controller(
+    closed_run = simulate(scenario, make_controller({"name": "lqg", "q": q, "r": r}, scenario))
+    fixed_run = simulate(scenario, make_controller(
         {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio}, scenario))
     open_metrics, closed_metrics = open_run.metrics(), closed_run.metrics()
+    fixed_metrics = fixed_run.metrics()
+    design = closed_loop.design_at(model, result.design_speed, q, r)
+    compensator_poles = np.linalg.eigvals(design.compensator_matrices()[0])
     if plot_dir is not None:
-        design = closed_loop.design_at(model, result.design_speed, q, r)
         v_grid = open_loop.flutter_speed * np.linspace(low, min(high, 2.0), 60)
         closed_loop.plot_closed_loop_root_locus(
             model, design, v_grid, os.path.join(plot_dir, f"root_locus_{base.flap}.png"),
             title=f"{base.flap} flap, Mach {base.mach:g}: open loop vs fixed LQG (q={q:g}, r={r:g})",
             result=result)
-        plot_responses([open_run, closed_run], os.path.join(plot_dir, f"perturbation_{base.flap}.png"),
+        plot_responses([open_run, closed_run, fixed_run], os.path.join(plot_dir, f"perturbation_{base.flap}.png"),
+                       labels=["open loop", "lqg designed at this speed",
+                               f"lqg fixed, designed at v* = {result.design_speed:.4f}"],
                        title=f"{base.flap} flap, v* = {open_run.v_star:.4f} "
                              f"({perturbation_speed_ratio:g} v*_f), pitch rate {base.pitch_rate_deg_s:g} deg/s")
     return {
@@ -106,6 +111,7 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
         "scan_top_speed": result.scheduled.searched_up_to,
         "increase_percent_fixed": result.increase_percent_fixed,
         "increase_percent_scheduled": result.increase_percent_scheduled,
+        "compensator_max_real_part": float(compensator_poles.real.max()),
         "perturbation": {
             "speed": closed_run.v_star,
             "speed_ratio": perturbation_speed_ratio,
@@ -118,6 +124,9 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
             "open_loop_peak_pitch_deg": open_metrics.peak_pitch_deg,
             "closed_loop_peak_pitch_deg": closed_metrics.peak_pitch_deg,
             "closed_loop_peak_plunge": closed_metrics.peak_plunge,
+            "fixed_design_max_flap_deg": fixed_metrics.max_flap_deg,
+            "fixed_design_settling_time_s": fixed_metrics.settling_time_s,
+            "fixed_design_growth_rate": fixed_metrics.growth_rate_per_s,
         },
     }
 
