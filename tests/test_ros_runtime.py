@@ -198,3 +198,27 @@ def test_concurrent_runs_on_different_domains_do_not_cross_talk(ros_env, spawn):
             assert frames == {f"{label}/section"}
         for publisher in publishers:
             smoke_records(publisher)
+
+
+def test_launcher_exec_keeps_the_lease_and_the_environment(tmp_path):
+    # What scripts/flutter does: lease, then exec the command, which must still hold the lock.
+    check = textwrap.dedent(
+        """
+        import fcntl, os
+        path = os.path.join(os.environ["FLUTTER_DOMAIN_LOCK_DIR"], f"domain-{os.environ['ROS_DOMAIN_ID']}.lock")
+        fd = os.open(path, os.O_RDWR)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            print("free")
+        except BlockingIOError:
+            print("held", os.environ["ROS_DOMAIN_ID"], os.environ["FLUTTER_ROS_DOMAIN_ID"],
+                  os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+        """
+    )
+    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "src", "flutter_sim"), **{LOCK_DIR_VARIABLE: str(tmp_path)})
+    env.pop(INHERITED_DOMAIN_VARIABLE, None)
+    out = subprocess.run([sys.executable, "-m", "flutter_sim.ros_runtime", sys.executable, "-c", check],
+                         env=env, capture_output=True, text=True, timeout=30, check=True).stdout.split()
+    assert out[0] == "held"
+    assert out[1] == out[2] and int(out[1]) in DOMAIN_IDS
+    assert out[3] == "LOCALHOST"
