@@ -187,9 +187,10 @@ def _subscriber_node(args):
 
 def _run_both(args):
     """Start subscriber and publisher processes on this run's domain; they print to our stdout."""
+    from flutter_controller.launcher import Interrupted, signals_raise_interrupted
     from flutter_sim.ros_runtime import lease_domain, ros_environment
 
-    with lease_domain() as lease:
+    with signals_raise_interrupted(), lease_domain() as lease:
         env = ros_environment(lease.domain_id)
         common = ["--count", str(args.count), "--rate", str(args.rate), "--timeout", str(args.timeout),
                   "--label", args.label] + (["--json"] if args.json else [])
@@ -206,6 +207,9 @@ def _run_both(args):
         except subprocess.TimeoutExpired:
             print("smoke: error: the smoke processes did not finish in time", file=sys.stderr)
             return 1
+        except Interrupted as interrupt:
+            print(f"smoke: {interrupt}; stopped both processes", file=sys.stderr)
+            return 128 + interrupt.signum
         finally:
             for child in children:
                 if child.poll() is None:
