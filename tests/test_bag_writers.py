@@ -212,8 +212,11 @@ def _header_dict(ns: int, frame_id: str) -> dict:
 
 
 def write_rosbag2_like(bag_dir: str, history: LoopHistory, chunk_size: int = 64 * 1024,
-                       compression: CompressionType = CompressionType.ZSTD) -> str:
-    """Write ``history`` as a rosbag2-layout bag directory; return the .mcap path."""
+                       compression: CompressionType = CompressionType.ZSTD, wrap_records=None) -> str:
+    """Write ``history`` as a rosbag2-layout bag directory; return the .mcap path.
+
+    ``wrap_records`` (optional) wraps the record iterator, e.g. in a progress bar.
+    """
     os.makedirs(bag_dir, exist_ok=True)
     mcap_path = os.path.join(bag_dir, os.path.basename(bag_dir) + "_0.mcap")
     counts = {topic: 0 for topic in TYPES}
@@ -227,7 +230,8 @@ def write_rosbag2_like(bag_dir: str, history: LoopHistory, chunk_size: int = 64 
                                                       metadata={"offered_qos_profiles": QOS_YAML})
         writer.add_metadata("scenario", history.scenario)
         sequence = 0
-        for topic, payload, log_ns, publish_ns, _ in _loop_records(history):
+        records = _loop_records(history)
+        for topic, payload, log_ns, publish_ns, _ in (wrap_records(records) if wrap_records else records):
             writer.add_message(channels[topic], log_ns, payload, publish_ns, sequence)
             counts[topic] += 1
             sequence += 1

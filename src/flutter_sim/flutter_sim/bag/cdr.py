@@ -169,6 +169,11 @@ def compile_fast_extractor(schema_name: str, schema_text: str,
             program.append(("string", slot))
         else:
             program.append(("array", leaf.type_name, leaf.array_size, slot))
+    # Nothing after the last requested leaf needs reading.
+    wanted_steps = [index for index, step in enumerate(program)
+                    if (step[0] == "segment" and any(slot is not None for _, slot in step[1]))
+                    or (step[0] != "segment" and step[-1] is not None)]
+    del program[(wanted_steps[-1] + 1 if wanted_steps else 0):]
     n_fields = len(fields)
     segment_cache: Dict[Tuple[int, int], Tuple[struct.Struct, List[int], int]] = {}
 

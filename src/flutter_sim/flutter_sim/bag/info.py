@@ -4,7 +4,7 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from flutter_sim.bag.reader import Bag
+from flutter_sim.bag.reader import Bag, ChannelInfo
 
 # Topic of the loop's ScenarioEvent messages (the ROS 2 topic contract of the flutter loop).
 EVENTS_TOPIC = "/flutter/events"
@@ -66,48 +66,48 @@ def bag_info(path: str, progress: Optional[Callable[[int], None]] = None, fast: 
         (MCAP Metadata record names), ``truncation`` (None or the loss report).
     """
     bag = Bag(path)
-    counts: Dict[int, int] = {}
-    first_ns: Dict[int, int] = {}
-    last_ns: Dict[int, int] = {}
-    steps: Dict[int, array.array] = {}
-    step_readers: Dict[int, Optional[Callable]] = {}
+    counts: Dict[ChannelInfo, int] = {}
+    first_ns: Dict[ChannelInfo, int] = {}
+    last_ns: Dict[ChannelInfo, int] = {}
+    steps: Dict[ChannelInfo, array.array] = {}
+    step_readers: Dict[ChannelInfo, Optional[Callable]] = {}
     kind_reader = None
     missed_events = 0
-    for channel, message in bag.messages(progress):
-        cid = message.channel_id
-        if cid not in counts:
-            counts[cid] = 0
-            first_ns[cid] = message.log_time
-            last_ns[cid] = message.log_time
+    for channel, log_time, _, data in bag.messages(progress):
+        if channel not in counts:
+            counts[channel] = 0
+            first_ns[channel] = last_ns[channel] = log_time
             has_step = "step" in bag.leaves(channel.topic)
-            step_readers[cid] = bag.extractor(channel, ("step",), fast) if has_step else None
+            step_readers[channel] = bag.extractor(channel, ("step",), fast) if has_step else None
             if has_step:
-                steps[cid] = array.array("q")
+                steps[channel] = array.array("q")
             if channel.topic == EVENTS_TOPIC:
                 kind_reader = bag.extractor(channel, ("kind",), fast)
-        counts[cid] += 1
-        last_ns[cid] = max(last_ns[cid], message.log_time)
-        first_ns[cid] = min(first_ns[cid], message.log_time)
-        reader = step_readers[cid]
+        counts[channel] += 1
+        if log_time > last_ns[channel]:
+            last_ns[channel] = log_time
+        elif log_time < first_ns[channel]:
+            first_ns[channel] = log_time
+        reader = step_readers[channel]
         if reader is not None:
-            steps[cid].append(bag.decode(reader, channel, message.data)[0])
-        elif channel.topic == EVENTS_TOPIC and bag.decode(kind_reader, channel, message.data)[0] == MISSED_STEP_EVENT:
+            steps[channel].append(bag.decode(reader, channel, data)[0])
+        elif channel.topic == EVENTS_TOPIC and bag.decode(kind_reader, channel, data)[0] == MISSED_STEP_EVENT:
             missed_events += 1
     topics: List[dict] = []
-    for cid, channel in sorted(bag.channels.items(), key=lambda item: item[1].topic):
-        count = counts.get(cid, 0)
-        span_ns = last_ns[cid] - first_ns[cid] if count else 0
+    for channel in sorted(bag.channels.values(), key=lambda c: c.topic):
+        count = counts.get(channel, 0)
+        span_ns = last_ns[channel] - first_ns[channel] if count else 0
         entry = {
             "topic": channel.topic,
             "type": channel.type_name,
             "message_count": count,
             "rate_hz": (count - 1) / (span_ns * 1e-9) if count > 1 and span_ns > 0 else None,
-            "first_log_time_ns": first_ns.get(cid),
-            "last_log_time_ns": last_ns.get(cid),
+            "first_log_time_ns": first_ns.get(channel),
+            "last_log_time_ns": last_ns.get(channel),
             "offered_qos_profiles": "offered_qos_profiles" in channel.metadata,
         }
-        if cid in steps:
-            entry["steps"] = step_gaps(np.frombuffer(steps[cid], dtype=np.int64))
+        if channel in steps:
+            entry["steps"] = step_gaps(np.frombuffer(steps[channel], dtype=np.int64))
         topics.append(entry)
     start = min(first_ns.values()) if first_ns else None
     end = max(last_ns.values()) if last_ns else None

@@ -1,10 +1,10 @@
 """Streaming reader of ROS 2 MCAP bags: a rosbag2 directory or a single ``.mcap`` file.
 
 Messages are decoded with the schemas stored in the bag (``ros2msg`` text, CDR payloads), so
-no message package has to be built. The file is read front to back with
-``mcap.stream_reader.StreamReader`` (no seeking, no summary needed), one chunk in memory at a
-time; a file cut short (a recording that died, a copy that stopped) is read up to its last
-intact record and the loss is reported in :class:`ReadReport`.
+no message package has to be built. The file is read front to back by
+:func:`flutter_sim.bag.records.iter_records` (no seeking, no summary needed), one chunk in
+memory at a time; a file cut short (a recording that died, a copy that stopped) is read up to
+its last intact record and the loss is reported in :class:`ReadReport`.
 """
 import array
 import os
@@ -13,41 +13,15 @@ from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, 
 
 import numpy as np
 import yaml
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Header, Metadata, Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from flutter_sim.errors import InputError
 from flutter_sim.bag.cdr import Leaf, compile_decoder_extractor, compile_fast_extractor, message_leaves
+from flutter_sim.bag.records import MCAP_MAGIC, BrokenRecord, iter_records
 
-try:
-    from zstandard import ZstdError
-except ImportError:  # zstandard is a dependency of mcap's zstd support; without it no zstd bag reads
-    ZstdError = McapError
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-# A corrupt length field must not make the reader allocate gigabytes.
-RECORD_SIZE_LIMIT_BYTES = 1 << 30
 # Names of the MCAP Metadata record holding the scenario's parameters (flat string map).
 SCENARIO_METADATA_NAMES = ("scenario", "flutter_scenario")
-
-
-class _ExactFile:
-    """File wrapper whose short reads raise ``EndOfFile``, so a cut record is never parsed."""
-
-    def __init__(self, handle):
-        self._handle = handle
-
-    def read(self, size: int) -> bytes:
-        data = self._handle.read(size)
-        if len(data) < size:
-            raise EndOfFile()
-        return data
-
-    def tell(self) -> int:
-        return self._handle.tell()
 
 
 @dataclass
@@ -112,7 +86,7 @@ class ReadReport:
                 f"bytes ({what}), {lost_text}")
 
 
-@dataclass
+@dataclass(eq=False)  # identity-hashed: used as a dict key per pass
 class ChannelInfo:
     """One topic of the bag as declared by its Channel and Schema records."""
 
@@ -164,20 +138,27 @@ class Columns:
                 kind = "integer" if leaf.type_name in _INTEGER_TYPES else "float"
                 self._stores.append(array.array("q" if kind == "integer" else "d"))
             self._kinds.append(kind)
+        self._adders = [self._adder(index) for index in range(len(self.fields))]
 
     def append(self, log_time_ns: int, publish_time_ns: int, values: tuple):
         """Add one message's values (in field order) with its record times."""
         self.log_time_ns.append(log_time_ns)
         self.publish_time_ns.append(publish_time_ns)
-        for index, value in enumerate(values):
-            kind = self._kinds[index]
-            if kind == "array":
-                self._lengths[index].append(len(value))
-                self._stores[index].extend(value)
-            elif kind == "text":
-                self._stores[index].append(";".join(value))
-            else:
-                self._stores[index].append(value)
+        for add, value in zip(self._adders, values):
+            add(value)
+
+    def _adder(self, index: int):
+        store, kind = self._stores[index], self._kinds[index]
+        if kind == "array":
+            lengths = self._lengths[index]
+
+            def add_array(value):
+                lengths.append(len(value))
+                store.extend(value)
+            return add_array
+        if kind == "text":
+            return lambda value: store.append(";".join(value))
+        return store.append
 
     def __len__(self) -> int:
         return len(self.log_time_ns)
@@ -262,7 +243,8 @@ class Bag:
                 magic = handle.read(len(MCAP_MAGIC))
             if magic != MCAP_MAGIC:
                 raise InputError(f"{file_path}: not an MCAP file (bad magic bytes)")
-        self.channels: Dict[int, ChannelInfo] = {}
+        # (topic, type name) -> ChannelInfo; ids are per file, so they map through _declare.
+        self.channels: Dict[Tuple[str, str], ChannelInfo] = {}
         self.metadata: Dict[str, Dict[str, str]] = {}
         self.profile = ""
         self.report = ReadReport()
@@ -286,17 +268,18 @@ class Bag:
         count = self.bag_metadata.get("message_count")
         return int(count) if isinstance(count, int) else None
 
-    def messages(self, progress: Optional[Callable[[int], None]] = None) -> Iterator[Tuple[ChannelInfo, Message]]:
-        """Stream every message record with its channel, in file order.
+    def messages(self, progress: Optional[Callable[[int], None]] = None
+                 ) -> Iterator[Tuple[ChannelInfo, int, int, bytes]]:
+        """Stream every message with its channel, in file order.
 
         Parameters
         ----------
         progress : callable, optional
-            Called with the number of bytes consumed since the previous call.
+            Called with the number of bytes of each complete record read.
 
         Yields
         ------
-        (ChannelInfo, mcap.records.Message)
+        (ChannelInfo, log_time_ns, publish_time_ns, CDR payload bytes)
 
         Notes
         -----
@@ -304,70 +287,59 @@ class Bag:
         :attr:`metadata` hold what the bag declared.
         """
         self.report = report = ReadReport(expected_messages=self._expected_messages())
-        schemas: Dict[int, Schema] = {}
         for file_path in self.files:
             report.file_bytes += os.path.getsize(file_path)
-        for file_path in self.files:
-            with open(file_path, "rb") as handle:
-                yield from self._file_messages(handle, schemas, report, progress)
-            if report.truncated:
-                # A later file cannot be trusted to continue where this one broke off.
-                break
 
-    def _file_messages(self, handle, schemas, report: ReadReport, progress):
-        reader = StreamReader(_ExactFile(handle), emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT_BYTES)
-        base = report.intact_bytes
-        # The leading magic was checked when the bag was opened.
-        report.intact_bytes = base + len(MCAP_MAGIC)
-        last = 0
-        try:
-            for record in reader.records:
-                if isinstance(record, Chunk):
-                    # Validating the chunk CRC catches a chunk cut inside an uncompressed body.
-                    inner = breakup_chunk(record, validate_crc=True)
-                    report.chunks_read += 1
-                else:
-                    inner = (record,)
-                for item in inner:
-                    if isinstance(item, Message):
-                        channel = self.channels.get(item.channel_id)
-                        if channel is None:
-                            raise InputError(f"{handle.name}: message on undeclared channel id {item.channel_id}")
-                        report.messages_read += 1
-                        yield channel, item
-                    elif isinstance(item, Schema):
-                        schemas[item.id] = item
-                    elif isinstance(item, Channel):
-                        schema = schemas.get(item.schema_id)
-                        self.channels[item.id] = ChannelInfo(
-                            topic=item.topic, type_name=schema.name if schema else "",
-                            message_encoding=item.message_encoding,
-                            schema_encoding=schema.encoding if schema else "",
-                            metadata=dict(item.metadata), schema=schema)
-                    elif isinstance(item, Metadata):
-                        self.metadata[item.name] = dict(item.metadata)
-                    elif isinstance(item, Header):
-                        self.profile = item.profile
-                    elif isinstance(item, DataEnd):
-                        report.data_complete = True
-                position = handle.tell()
-                report.intact_bytes = base + position
-                if progress is not None:
-                    progress(position - last)
-                last = position
-                if isinstance(record, Footer):
-                    # The closing magic follows the footer.
-                    report.intact_bytes = base + min(position + len(MCAP_MAGIC), os.path.getsize(handle.name))
+        def consumed(count: int):
+            report.intact_bytes += count
+            if progress is not None:
+                progress(count)
+
+        for file_path in self.files:
+            schemas: Dict[int, Schema] = {}
+            channels: Dict[int, ChannelInfo] = {}  # this file's channel ids
+            with open(file_path, "rb") as handle:
+                report.data_complete = False  # per file: DataEnd of an earlier file says nothing here
+                handle.read(len(MCAP_MAGIC))  # checked when the bag was opened
+                consumed(len(MCAP_MAGIC))
+                try:
+                    for item in iter_records(handle, consumed):
+                        if item[0] == "message":
+                            channel = channels.get(item[1])
+                            if channel is None:
+                                raise InputError(f"{file_path}: message on undeclared channel id {item[1]}")
+                            report.messages_read += 1
+                            yield channel, item[2], item[3], item[4]
+                        elif item[0] == "chunk_end":
+                            report.chunks_read += 1
+                        elif item[0] == "record":
+                            self._declare(item[1], schemas, channels)
+                        elif item[0] == "data_end":
+                            report.data_complete = True
+                except BrokenRecord as broken:
+                    report.truncated = True
+                    report.broken_record = broken.kind
+                    # A later file cannot be trusted to continue where this one broke off.
                     return
-        except (EndOfFile, InvalidMagic, McapError, ZstdError, ValueError):
-            report.truncated = True
-            # The first byte after the last intact record is the opcode of the broken one.
-            handle.seek(report.intact_bytes - base)
-            opcode = handle.read(1)
-            try:
-                report.broken_record = Opcode(opcode[0]).name.lower().replace("_", " ") if opcode else ""
-            except ValueError:
-                report.broken_record = "unknown"
+
+    def _declare(self, record, schemas: Dict[int, Schema], channels: Dict[int, ChannelInfo]):
+        # The summary section repeats Schema and Channel records: the first declaration stays.
+        if isinstance(record, Schema):
+            schemas.setdefault(record.id, record)
+        elif isinstance(record, Channel) and record.id not in channels:
+            schema = schemas.get(record.schema_id)
+            type_name = schema.name if schema else ""
+            key = (record.topic, type_name)
+            if key not in self.channels:
+                self.channels[key] = ChannelInfo(
+                    topic=record.topic, type_name=type_name, message_encoding=record.message_encoding,
+                    schema_encoding=schema.encoding if schema else "", metadata=dict(record.metadata),
+                    schema=schema)
+            channels[record.id] = self.channels[key]
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Header):
+            self.profile = record.profile
 
     def columns(self, spec: Mapping[str, Sequence[str]],
                 progress: Optional[Callable[[int], None]] = None,
@@ -389,18 +361,18 @@ class Bag:
         dict topic -> Columns
         """
         out: Dict[str, Columns] = {}
-        extractors: Dict[int, Optional[Callable[[bytes], tuple]]] = {}
-        for channel, message in self.messages(progress):
-            cid = message.channel_id
-            if cid not in extractors:
+        extractors: Dict[ChannelInfo, tuple] = {}  # channel -> (extract, append) or () if unwanted
+        for channel, log_time, publish_time, data in self.messages(progress):
+            target = extractors.get(channel)
+            if target is None:
                 fields = spec.get(channel.topic)
-                extractors[cid] = None if fields is None else self.extractor(channel, fields, fast)
                 if fields is not None and channel.topic not in out:
                     out[channel.topic] = Columns(fields, self.leaf_types(channel))
-            extract = extractors[cid]
-            if extract is not None:
-                out[channel.topic].append(message.log_time, message.publish_time,
-                                          self.decode(extract, channel, message.data))
+                target = extractors[channel] = ((self.extractor(channel, fields, fast), out[channel.topic].append)
+                                                if fields is not None else ())
+            if target:
+                extract, append = target
+                append(log_time, publish_time, self.decode(extract, channel, data))
         for topic, fields in spec.items():
             out.setdefault(topic, Columns(fields))
         return out

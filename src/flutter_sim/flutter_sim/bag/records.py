@@ -1,0 +1,173 @@
+"""Front-to-back MCAP record stream that survives a cut file and skips what bag tools never use.
+
+``mcap.stream_reader.StreamReader`` parses every record field by field, including the
+message-index records that follow each chunk (one Python call per indexed message) and builds
+a ``Message`` object per message; on a 1e6-message bag that is most of the reading time. This
+module walks the same records (MCAP spec: opcode u8, length u64, body) with whole-record reads,
+skips index and statistics records unparsed, splits decompressed chunks with
+``struct.unpack_from``, and still uses mcap's own record classes for the records it keeps
+(Header, Schema, Channel, Metadata). It never seeks, so it also reads a file still being
+written or cut short. ``tests/test_bag_records.py`` checks it against StreamReader.
+"""
+import struct
+import zlib
+from io import BytesIO
+from typing import BinaryIO, Callable, Iterator, List, Optional, Tuple
+
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Header, Metadata, Schema
+
+try:
+    import zstandard
+except ImportError:  # then zstd chunks are reported as unreadable
+    zstandard = None
+try:
+    import lz4.frame as lz4_frame
+except ImportError:
+    lz4_frame = None
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# A corrupt length field must not make the reader allocate gigabytes.
+RECORD_SIZE_LIMIT_BYTES = 1 << 30
+_RECORD_HEADER = struct.Struct("<BQ")
+_MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_U64 = struct.Struct("<Q")
+# Records that carry what a bag reader needs; everything else (indexes, statistics,
+# attachments, summary offsets) is skipped without parsing.
+_KEPT = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata}
+
+# Items yielded by iter_records: ("message", channel_id, log_time_ns, publish_time_ns, data),
+# ("record", mcap record object), ("chunk_end",), ("data_end",), ("footer",).
+Item = tuple
+
+
+class BrokenRecord(Exception):
+    """The stream ends inside a record or a record is unreadable; ``kind`` names it."""
+
+    def __init__(self, kind: str, reason: str):
+        super().__init__(f"{kind} record: {reason}")
+        self.kind = kind
+
+
+def _kind(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower().replace("_", " ")
+    except ValueError:
+        return f"unknown (opcode {opcode:#x})"
+
+
+def _parse_kept(opcode: int, body: bytes):
+    return _KEPT[opcode].read(ReadDataStream(BytesIO(body)))
+
+
+def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd" and zstandard is not None:
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
+    if compression == "lz4" and lz4_frame is not None:
+        return lz4_frame.decompress(data)
+    raise BrokenRecord("chunk", f"compression {compression!r} not available")
+
+
+def split_chunk(body: bytes) -> List[Item]:
+    """All items of one chunk record body (decompressed, CRC-checked), or BrokenRecord."""
+    try:
+        _, _, uncompressed_size, crc, name_length = _CHUNK_HEADER.unpack_from(body, 0)
+        offset = _CHUNK_HEADER.size
+        compression = body[offset:offset + name_length].decode()
+        offset += name_length
+        (records_length,) = _U64.unpack_from(body, offset)
+        offset += 8
+        compressed = body[offset:offset + records_length]
+        if len(compressed) != records_length:
+            raise BrokenRecord("chunk", "records shorter than declared")
+        data = _decompress(compression, compressed, uncompressed_size)
+    except BrokenRecord:
+        raise
+    except Exception as exc:  # struct.error, zstd/lz4 errors, bad UTF-8: a damaged chunk
+        raise BrokenRecord("chunk", f"{type(exc).__name__}: {exc}") from None
+    if len(data) != uncompressed_size:
+        raise BrokenRecord("chunk", f"{len(data)} bytes decompressed, {uncompressed_size} declared")
+    if crc and zlib.crc32(data) != crc:
+        raise BrokenRecord("chunk", "CRC mismatch")
+    items: List[Item] = []
+    position, end = 0, len(data)
+    message_opcode = Opcode.MESSAGE
+    unpack_header = _RECORD_HEADER.unpack_from
+    unpack_message = _MESSAGE_HEADER.unpack_from
+    try:
+        while position < end:
+            opcode, length = unpack_header(data, position)
+            start = position + 9
+            position = start + length
+            if position > end:
+                raise BrokenRecord("chunk", "inner record runs past the chunk")
+            if opcode == message_opcode:
+                channel_id, _, log_time, publish_time = unpack_message(data, start)
+                items.append(("message", channel_id, log_time, publish_time, data[start + 22:position]))
+            elif opcode in _KEPT:
+                items.append(("record", _parse_kept(opcode, data[start:position])))
+    except BrokenRecord:
+        raise
+    except Exception as exc:
+        raise BrokenRecord("chunk", f"{type(exc).__name__}: {exc}") from None
+    return items
+
+
+def iter_records(handle: BinaryIO, consumed: Optional[Callable[[int], None]] = None) -> Iterator[Item]:
+    """Items of an MCAP stream in file order, after its leading magic.
+
+    Parameters
+    ----------
+    handle : binary file object positioned after the 8-byte magic.
+    consumed : callable, optional
+        Called with the byte count of each complete top-level record once all its items
+        have been yielded (so the caller's tally ends at the last intact record).
+
+    Raises
+    ------
+    BrokenRecord
+        The stream ends inside a record, or a record cannot be read; everything yielded
+        before it is intact.
+    """
+    read = handle.read
+    while True:
+        header = read(9)
+        if len(header) == 0:
+            raise BrokenRecord("", "stream ends before the footer")
+        if len(header) < 9:
+            raise BrokenRecord(_kind(header[0]), "cut in its header")
+        opcode, length = _RECORD_HEADER.unpack(header)
+        kind = _kind(opcode)
+        if length > RECORD_SIZE_LIMIT_BYTES:
+            raise BrokenRecord(kind, f"length {length} exceeds {RECORD_SIZE_LIMIT_BYTES}")
+        body = read(length)
+        if len(body) < length:
+            raise BrokenRecord(kind, f"cut after {len(body)} of {length} bytes")
+        if opcode == Opcode.CHUNK:
+            yield from split_chunk(body)
+            yield ("chunk_end",)
+        elif opcode == Opcode.MESSAGE:
+            channel_id, _, log_time, publish_time = _MESSAGE_HEADER.unpack_from(body, 0)
+            yield ("message", channel_id, log_time, publish_time, body[22:])
+        elif opcode in _KEPT:
+            try:
+                record = _parse_kept(opcode, body)
+            except Exception as exc:
+                raise BrokenRecord(kind, f"{type(exc).__name__}: {exc}") from None
+            yield ("record", record)
+        elif opcode == Opcode.DATA_END:
+            yield ("data_end",)
+        if consumed is not None:
+            consumed(9 + length)
+        if opcode == Opcode.FOOTER:
+            magic = read(len(MCAP_MAGIC))
+            if magic != MCAP_MAGIC:
+                raise BrokenRecord("closing magic", "missing or damaged")
+            if consumed is not None:
+                consumed(len(MCAP_MAGIC))
+            yield ("footer",)
+            return
