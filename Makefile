@@ -11,8 +11,9 @@ setup:  ## venv from requirements.lock + colcon build (idempotent, ~1 s when not
 demo: setup  ## the main job (until the loop exists: the smoke loop of flutter_msgs)
 	scripts/flutter smoke
 
-test: setup  ## every test, on an isolated domain
-	$(RUN) .venv/bin/python -m pytest tests -q
+PYTEST_ARGS ?= tests -q
+test: setup  ## every test, on an isolated domain (a subset: make test PYTEST_ARGS="tests/test_x.py -q")
+	$(RUN) .venv/bin/python -m pytest $(PYTEST_ARGS)
 
 lock:  ## re-resolve requirements.in into requirements.lock (needs the package index)
 	scripts/lock $(if $(wildcard .venv/bin/python),.venv/bin/python,python3.11)
