@@ -304,7 +304,7 @@ class _TerminationSignal(BaseException):
 def run_node(node_factory, argv=None):
     """Run one node until a signal, an external shutdown, or the node itself ends it.
 
-    The ``main()`` of every project node: ``def main(): sys.exit(run_node(PlantNode))``.
+    The ``main()`` of every project node: ``def main(): sys.exit(run_node(make_plant_node))``.
 
     Parameters
     ----------
