@@ -348,8 +348,10 @@ def run_node(node_factory, argv=None):
     try:
         import rclpy
         from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+        from rclpy.impl.implementation_singleton import rclpy_implementation
         from rclpy.utilities import remove_ros_args
 
+        RCLError = rclpy_implementation.RCLError
         argv = list(sys.argv if argv is None else argv)
         rclpy.init(args=argv)
         try:
@@ -373,7 +375,12 @@ def run_node(node_factory, argv=None):
             stopping = True
             if node is not None:
                 node.destroy_node()
-            rclpy.try_shutdown()
+            try:
+                rclpy.try_shutdown()
+            except RCLError:
+                # rclpy's SIGTERM handling shuts the context down from its own thread; seen
+                # racing this call (ok() true, then "rcl_shutdown already called").
+                pass
     except _TerminationSignal:
         return 0
     finally:
