@@ -10,7 +10,7 @@ Model (non-dimensional: lengths in b, velocities in U, time s = U t / b, circula
   upwash equals -(dz/ds + dz/dx).
 * Kelvin's theorem: every time step sheds at the trailing edge a vortex equal to minus the
   change of the total bound circulation. The linear flat wake convects at U, so in the
-  section's frame the vortex shed j steps ago sits at x = 1 + (j + 1/4) dt_s (the sheet shed
+  section's frame the vortex shed j steps ago sits at x = 1 + (j + 1/4) step (the sheet shed
   during one step lumped at its quarter point, the lattice rule of the bound panels; the time
   step equals the panel width so the wake continues the lattice). A wake vortex is dropped
   once it is `wake_length` semichords behind the trailing edge, which bounds the cost per
@@ -149,8 +149,10 @@ class VortexLatticeSolver:
     def frequency_response(self, k):
         """Harmonic response of the lattices (exact for harmonic input at every lattice step).
 
-        `simulate` sees the same response up to the Hermite interpolation of the samples,
-        a relative error of about (k ds)^4 / 384.
+        `simulate` sees the same response up to the interpolation of the samples: the
+        cubic Hermite sub-steps imply a piecewise-linear acceleration, an error of order
+        (k ds)^2 / 12 in the apparent-mass loads (measured over k <= 1: 0.07 % at ds = 0.1,
+        0.3 % at ds = 0.2, 1.1 % at ds = 0.4; scripts/vortex_convergence.py).
 
         Parameters
         ----------
