@@ -254,7 +254,8 @@ def lease_domain(environ=None, fresh=False):
     ids = list(DOMAIN_IDS)
     start = random.randrange(len(ids))
     for domain_id in ids[start:] + ids[:start]:
-        fd = os.open(os.path.join(directory, f"domain-{domain_id}.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+        # Read-only is enough for flock, and opens another user's lock file too.
+        fd = os.open(os.path.join(directory, f"domain-{domain_id}.lock"), os.O_RDONLY | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
