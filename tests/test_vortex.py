@@ -78,6 +78,24 @@ def glauert_steady(order, a, c, n_terms=100, n_quad=400):
                      -0.5 * np.sum(w * density * mode_shape(x, c, order))])
 
 
+def thin_airfoil_flap_lift(order, k, c, n_quad=400):
+    """C_l per unit beta of flap mode phi_n in harmonic motion, from thin-airfoil theory for an
+    arbitrary camber motion: with the surface downwash w/U = (i k phi_n + phi_n') beta,
+    C_l = 2 i k int w sqrt(1 - x^2) dx + 2 C(k) int w sqrt((1 + x)/(1 - x)) dx
+    (apparent mass and circulatory parts; for phi = h, alpha or the plain flap this is
+    Theodorsen's lift). x = -cos(theta) turns both weights into smooth ones.
+    """
+    theta_h = np.arccos(-c)
+    nodes, weights = np.polynomial.legendre.leggauss(n_quad)
+    theta = 0.5 * (np.pi - theta_h) * nodes + 0.5 * (np.pi + theta_h)
+    w = 0.5 * (np.pi - theta_h) * weights
+    x = -np.cos(theta)
+    downwash = 1j * k * mode_shape(x, c, order) + mode_slope(x, c, order)
+    apparent = np.sum(w * downwash * np.sin(theta) ** 2)
+    circulatory = np.sum(w * downwash * (1 - np.cos(theta)))
+    return 2j * k * apparent + 2 * theodorsen_function(k) * circulatory
+
+
 def wagner_exact(s):
     """Wagner's function from C(k): phi(s) = 1/2 + (2/pi) int_0^inf (Re C(k) - 1/2) sin(k s)/k dk."""
     def integrand(k):
@@ -136,6 +154,21 @@ def test_steady_flap_loads_vs_thin_airfoil_theory(order):
     steady = VortexLatticeSolver(A, C, order).frequency_response(0.0).real[:, 2]
     reference = glauert_steady(order, A, C)
     np.testing.assert_allclose(steady, reference, rtol=5e-3)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_flap_lift_vs_thin_airfoil_theory_unsteady(order):
+    solver = VortexLatticeSolver(A, C, order)
+    k = np.array([0.1, 0.5, 1.0])
+    reference = np.array([thin_airfoil_flap_lift(order, kk, C) for kk in k])
+    mag, phase = magnitude_phase_error(solver.frequency_response(k)[:, 0, 2], reference)
+    assert np.max(np.abs(mag)) < 0.01 and np.max(np.abs(phase)) < 1.0
+
+
+def test_general_lift_reference_is_theodorsen_for_plain_flap():
+    """The reference of the test above reproduces NACA 496 for the plain flap."""
+    for k in (0.0, 0.3, 1.0):
+        assert thin_airfoil_flap_lift(1, k, C) == pytest.approx(harmonic_loads(k, A, C)[0, 2], rel=1e-10)
 
 
 @pytest.fixture(scope="session")
