@@ -315,3 +315,65 @@ def plot_root_locus(loci, path, titles=None, flutter_results=None):
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def flutter_boundary_over_mach(params, flap_kind, machs, v_min=0.02, v_max=2.0, progress=False):
+    """Open-loop flutter boundary v*_f over Mach (paper Fig. 10) from the cached ROMs.
+
+    Parameters
+    ----------
+    params : SectionParameters
+    flap_kind : str
+    machs : sequence of float
+        Mach numbers inside the training source's range.
+    v_min, v_max : float
+        Scanned v* range.
+    progress : bool
+        Show a progress bar (ROM builds can take seconds each).
+
+    Returns
+    -------
+    list of (float, FlutterResult or None)
+    """
+    from tqdm import tqdm
+
+    from .aeroelastic import build_model
+
+    boundary = []
+    for mach in tqdm(list(machs), desc=f"flutter boundary ({flap_kind})", unit="Mach", disable=not progress):
+        model = build_model(params, flap_kind, mach)
+        boundary.append((float(mach), find_flutter(model.state_matrix, v_min, v_max, mu=params.mu)))
+    return boundary
+
+
+def plot_flutter_boundary(boundaries, path, reference=None):
+    """Flutter boundary figure (paper Fig. 10): v*_f over Mach, one line per flap kind.
+
+    Parameters
+    ----------
+    boundaries : dict
+        ``{flap_kind: [(mach, FlutterResult or None), ...]}``.
+    path : str or path-like
+        PNG file.
+    reference : sequence of (mach, v_star), optional
+        Points drawn for comparison (e.g. the paper's plain-flap value).
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for kind, boundary in boundaries.items():
+        points = [(m, r.flutter_speed) for m, r in boundary if r is not None]
+        if points:
+            ax.plot(*zip(*points), "o-", label=kind)
+    if reference:
+        ax.plot(*zip(*reference), "k*", ms=10, label="paper (its own structure)")
+    ax.set_xlabel("Mach number")
+    ax.set_ylabel("flutter speed v*_f")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
