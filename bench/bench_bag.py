@@ -4,14 +4,13 @@ Writes a rosbag2-layout bag (tests/test_bag_writers.py, zstd chunks) of ``--step
 steps x 4 topics (/clock, measurement, state, command) into a temporary directory, then runs
 each case in a fresh child process (so each one's peak RSS is its own) and prints messages
 per second, the ratio to the baseline measured in the same run (raw MCAP record iteration with
-mcap's StreamReader, no decoding), and peak RSS with its excess over the baseline child.
+mcap's StreamReader, no decoding), and peak RSS (VmHWM) with its excess over the baseline child.
 
 Usage: .venv/bin/python bench/bench_bag.py [--steps 250000] [--keep DIR]
 """
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -45,9 +44,17 @@ def _measure(case: str, path: str) -> dict:
         series_metrics(read_loop(path, fast=not case.endswith("mcap_ros2")))
         messages = None
     elapsed = time.perf_counter() - start
-    # ru_maxrss is in KiB on Linux.
-    return {"case": case, "seconds": elapsed, "messages": messages,
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    return {"case": case, "seconds": elapsed, "messages": messages, "peak_rss_mib": _peak_rss_mib()}
+
+
+def _peak_rss_mib() -> float:
+    """This process's peak resident set (VmHWM, reset at exec; ru_maxrss would carry the
+    forking parent's size over)."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
 
 
 def _write_bag(path: str, steps: int) -> int:
