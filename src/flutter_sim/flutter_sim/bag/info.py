@@ -5,10 +5,13 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 
 from flutter_sim.bag.reader import Bag, ChannelInfo
+from flutter_sim.errors import InputError
 
 # Topic of the loop's ScenarioEvent messages (the ROS 2 topic contract of the flutter loop).
 EVENTS_TOPIC = "/flutter/events"
 MISSED_STEP_EVENT = "missed_step"
+# Integer types a top-level ``step`` field may have to count as a step counter.
+COUNTER_TYPES = ("uint8", "uint16", "uint32", "uint64", "int8", "int16", "int32", "int64")
 # Gap ranges listed per topic; the count of missing steps is always complete.
 MAX_LISTED_GAPS = 10
 
@@ -77,10 +80,12 @@ def bag_info(path: str, progress: Optional[Callable[[int], None]] = None, fast: 
         if channel not in counts:
             counts[channel] = 0
             first_ns[channel] = last_ns[channel] = log_time
-            has_step = "step" in bag.leaves(channel.topic)
+            step_type = next((leaf.type_name for leaf in bag.leaf_types(channel)
+                              if leaf.path == "step" and leaf.kind == "primitive"), None)
+            has_step = step_type in COUNTER_TYPES
             step_readers[channel] = bag.extractor(channel, ("step",), fast) if has_step else None
             if has_step:
-                steps[channel] = array.array("q")
+                steps[channel] = array.array("Q" if step_type.startswith("u") else "q")
             if channel.topic == EVENTS_TOPIC:
                 kind_reader = bag.extractor(channel, ("kind",), fast)
         counts[channel] += 1
@@ -107,7 +112,10 @@ def bag_info(path: str, progress: Optional[Callable[[int], None]] = None, fast: 
             "offered_qos_profiles": "offered_qos_profiles" in channel.metadata,
         }
         if channel in steps:
-            entry["steps"] = step_gaps(np.frombuffer(steps[channel], dtype=np.int64))
+            counter = np.frombuffer(steps[channel], dtype=np.uint64 if steps[channel].typecode == "Q" else np.int64)
+            if counter.size and counter.max() >= 2**63:
+                raise InputError(f"{path}: {channel.topic} step counter {int(counter.max())} is out of range")
+            entry["steps"] = step_gaps(counter.astype(np.int64))
         topics.append(entry)
     start = min(first_ns.values()) if first_ns else None
     end = max(last_ns.values()) if last_ns else None

@@ -102,6 +102,9 @@ def read_loop(path: str, progress: Optional[Callable[[int], None]] = None, fast:
     columns = bag.columns(LOOP_FIELDS, progress=progress, fast=fast)
     measurement, command, state, events = (columns[t] for t in (MEASUREMENT_TOPIC, COMMAND_TOPIC, STATE_TOPIC, EVENTS_TOPIC))
     if len(measurement) == 0 and len(state) == 0:
+        if bag.report.truncated:
+            raise InputError(f"{path}: no {MEASUREMENT_TOPIC} or {STATE_TOPIC} message is intact; "
+                             f"{bag.report.warning()}")
         topics = ", ".join(sorted({c.topic for c in bag.channels.values()})) or "none"
         raise InputError(f"{path}: no {MEASUREMENT_TOPIC} or {STATE_TOPIC} messages, not a flutter-loop bag "
                          f"(topics: {topics})")

@@ -104,7 +104,8 @@ _INTEGER_TYPES = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "i
 class Columns:
     """Growable typed columns of chosen leaf fields of one topic.
 
-    Numbers go to ``array.array`` (int64 for integer and bool types, float64 otherwise),
+    Numbers go to ``array.array`` (int64 for integer and bool types, uint64 for uint64 -
+    returned as int64 when every value fits -, float64 otherwise),
     strings to a list, primitive arrays to one flat float64 array plus per-message lengths,
     string arrays to one ``;``-joined string per message: memory grows by the values only.
 
@@ -134,6 +135,9 @@ class Columns:
                 kind = "array"
                 self._stores.append(array.array("d"))
                 self._lengths[index] = array.array("q")
+            elif leaf.type_name == "uint64":
+                kind = "integer"
+                self._stores.append(array.array("Q"))
             else:
                 kind = "integer" if leaf.type_name in _INTEGER_TYPES else "float"
                 self._stores.append(array.array("q" if kind == "integer" else "d"))
@@ -182,7 +186,11 @@ class Columns:
                 out[has, k] = flat[starts[has] + k]
             return out
         if kind == "integer":
-            return np.asarray(store, dtype=np.int64)
+            values = np.array(store, dtype=np.uint64 if store.typecode == "Q" else np.int64)
+            # Counters (uint64 on the wire) as int64, so differences can go negative.
+            if values.dtype == np.uint64 and (values.size == 0 or values.max() < 2**63):
+                values = values.astype(np.int64)
+            return values
         if kind == "float":
             return np.asarray(store, dtype=float)
         return np.asarray(store, dtype=object)
@@ -242,7 +250,8 @@ class Bag:
             with open(file_path, "rb") as handle:
                 magic = handle.read(len(MCAP_MAGIC))
             if magic != MCAP_MAGIC:
-                raise InputError(f"{file_path}: not an MCAP file (bad magic bytes)")
+                reason = "empty file" if not magic else "bad magic bytes"
+                raise InputError(f"{file_path}: not an MCAP file ({reason})")
         # (topic, type name) -> ChannelInfo; ids are per file, so they map through _declare.
         self.channels: Dict[Tuple[str, str], ChannelInfo] = {}
         self.metadata: Dict[str, Dict[str, str]] = {}

@@ -18,6 +18,7 @@ from flutter_sim.bag.loop import read_loop
 from flutter_sim.bag.metrics import format_metrics_table, series_metrics
 from flutter_sim.bag.plot import plot_histories
 from flutter_sim.bag.reader import Bag
+from flutter_sim.errors import InputError
 
 HELP = "inspect recorded bags: info, metrics, plot, export, compare"
 
@@ -114,8 +115,7 @@ def run(args) -> int:
         series.append(run_series)
     if command == "plot":
         if args.label and len(args.label) != len(series):
-            print(f"flutter bag plot: error: {len(args.label)} --label for {len(series)} bags", file=sys.stderr)
-            return 2
+            raise InputError(f"{len(args.label)} --label given for {len(series)} bags")
         print(plot_histories(series, args.output, labels=args.label, title=args.title))
         return 0
     if command == "metrics":
