@@ -20,8 +20,14 @@ K_CHECK = np.array([0.05, 0.1, 0.2, 0.5, 1.0])
 
 
 @pytest.fixture(scope="session")
-def plain():
-    return VortexLatticeSolver(A, C, 1)
+def solvers():
+    """Default solvers of Karpel's section for every flap order."""
+    return {order: VortexLatticeSolver(A, C, order) for order in (1, 2, 3, 4)}
+
+
+@pytest.fixture(scope="session")
+def plain(solvers):
+    return solvers[1]
 
 
 @pytest.fixture(scope="session")
@@ -130,6 +136,16 @@ def test_plain_flap_loads_vs_naca496(plain_response):
     assert np.max(np.abs(phase)) < 1.0
 
 
+@pytest.mark.parametrize("a,c", [(-0.5, 0.9), (0.2, 0.37)])
+def test_other_geometries_vs_theodorsen(a, c):
+    """A 5 %-chord flap (the lattice is refined to keep panels uniform) and a hinge off the grid."""
+    response, reference = VortexLatticeSolver(a, c, 1).frequency_response(K_CHECK), harmonic_loads(K_CHECK, a, c)
+    mag, phase = magnitude_phase_error(response, reference)
+    assert np.max(np.abs(mag[:, :2, :2])) < 0.01 and np.max(np.abs(phase[:, :2, :2])) < 1.0
+    assert np.max(np.abs(mag[:, :, 2])) < 0.02 and np.max(np.abs(mag[:, 2, :])) < 0.02
+    assert np.max(np.abs(phase[:, :, 2])) < 1.0 and np.max(np.abs(phase[:, 2, :])) < 1.0
+
+
 @pytest.mark.parametrize("k,dof", [(0.1, 1), (0.5, 0), (1.0, 1), (0.5, 2)])
 def test_time_history_harmonic_vs_theodorsen(plain, k, dof):
     """Drive the solver with a sampled time history and extract the harmonic response."""
@@ -150,15 +166,15 @@ def test_steady_flap_effectiveness_is_2_T10(plain):
 
 
 @pytest.mark.parametrize("order", [1, 2, 3, 4])
-def test_steady_flap_loads_vs_thin_airfoil_theory(order):
-    steady = VortexLatticeSolver(A, C, order).frequency_response(0.0).real[:, 2]
+def test_steady_flap_loads_vs_thin_airfoil_theory(solvers, order):
+    steady = solvers[order].frequency_response(0.0).real[:, 2]
     reference = glauert_steady(order, A, C)
     np.testing.assert_allclose(steady, reference, rtol=5e-3)
 
 
 @pytest.mark.parametrize("order", [1, 2, 3, 4])
-def test_flap_lift_vs_thin_airfoil_theory_unsteady(order):
-    solver = VortexLatticeSolver(A, C, order)
+def test_flap_lift_vs_thin_airfoil_theory_unsteady(solvers, order):
+    solver = solvers[order]
     k = np.array([0.1, 0.5, 1.0])
     reference = np.array([thin_airfoil_flap_lift(order, kk, C) for kk in k])
     mag, phase = magnitude_phase_error(solver.frequency_response(k)[:, 0, 2], reference)

@@ -75,7 +75,10 @@ class VortexLatticeSolver:
     mach : float
         Free-stream Mach number, 0 <= mach <= MAX_MACH (Prandtl-Glauert scaling).
     n_panels : int
-        Panels N of the coarsest lattice (>= 8); the others have 2N and 4N.
+        Panels N of the coarsest lattice (>= 8); the others have 2N and 4N. N is raised to
+        the smallest multiple of `n_panels` whose panels on both sides of the hinge are
+        within 10 % of the width 2/N with at least two flap panels (the extrapolation
+        needs a nearly uniform lattice; e.g. c = 0.75 or 0.9 with n_panels = 20 use 40).
     ds : float
         Sample step in s = U t / b [semichords of travel]; a multiple of 2 / n_panels.
     wake_length : float
@@ -112,10 +115,12 @@ class VortexLatticeSolver:
         self.mach, self.n_panels, self.ds = float(mach), int(n_panels), float(ds)
         self.wake_length, self.levels = float(wake_length), int(levels)
         self._weights = _RICHARDSON_WEIGHTS[self.levels]
+        self.lattice_panels = _coarse_panel_count(self.c, self.n_panels)
         # Lattice `level` has N 2^level panels and steps ds / substeps at its panel width.
-        self._substeps = [int(round(substeps)) * 2**level for level in range(self.levels)]
+        base_substeps = int(round(substeps)) * self.lattice_panels // self.n_panels
+        self._substeps = [base_substeps * 2**level for level in range(self.levels)]
         self._lattices = []
-        edges = _panel_edges(self.c, self.n_panels)
+        edges = _panel_edges(self.c, self.lattice_panels)
         for level, lattice_substeps in enumerate(self._substeps):
             if level:  # nested: every panel of the coarser lattice split in two
                 edges = np.sort(np.concatenate([edges, 0.5 * (edges[:-1] + edges[1:])]))
@@ -173,6 +178,21 @@ class VortexLatticeSolver:
         return response[0] if k_arr.ndim == 0 else response
 
 
+def _panel_width_mismatch(c, n_panels):
+    """Largest relative deviation of the front and flap panel widths from 2 / n_panels."""
+    edges = _panel_edges(c, n_panels)
+    return np.max(np.abs(np.diff(edges) * n_panels / 2.0 - 1.0))
+
+
+def _coarse_panel_count(c, n_panels, max_factor=8, tolerance=0.1):
+    """Smallest multiple of n_panels with a nearly uniform lattice and >= 2 flap panels."""
+    candidates = [n_panels * m for m in range(1, max_factor + 1)]
+    for count in candidates:
+        if round(count * (1.0 - c) / 2.0) >= 2 and _panel_width_mismatch(c, count) <= tolerance:
+            return count
+    return min(candidates, key=lambda count: _panel_width_mismatch(c, count))
+
+
 def _panel_edges(c, n_panels):
     """Panel edges [semichords]: uniform on [-1, c] and on [c, 1], hinge on an edge."""
     n_flap = min(max(2, round(n_panels * (1.0 - c) / 2.0)), n_panels - 2)
@@ -227,13 +247,6 @@ class _Lattice:
         upwash[:, 4] = -(x_colloc - a)
         upwash[:, 5] = -mode_shape(x_colloc, c, order)
 
-        # With the newest shed vortex = -(sigma^n - sigma^{n-1}), sigma = total bound circulation:
-        # (bound - wake_0 1^T) Gamma^n = upwash u^n - wake_0 sigma^{n-1} - sum_{j>=1} wake_j shed^{n-j}
-        lu = scipy.linalg.lu_factor(bound - np.outer(wake[:, 0], np.ones(x_colloc.size)))
-        gamma_input = scipy.linalg.lu_solve(lu, upwash)          # (N, 6)
-        gamma_sigma = scipy.linalg.lu_solve(lu, wake[:, 0])      # (N,)
-        gamma_wake = scipy.linalg.lu_solve(lu, wake[:, 1:])      # (N, M-1)
-
         # Load functionals of the bound circulation: rows 0-2 act on Gamma (the U gamma term),
         # rows 3-5 on d Gamma / ds (the time derivative of the running circulation).
         length = 1.0 - c
@@ -246,16 +259,23 @@ class _Lattice:
             0.5 * (a * (1.0 - x_jump) - 0.5 * (1.0 - x_jump**2)),
             -0.5 * phi_tail,                                      # -1/2 int_{x_jump}^1 phi_n dx
         ])
-        ones = np.ones(x_vortex.size)
-        self.sigma_input = ones @ gamma_input                      # (6,)
-        sigma_wake = ones @ gamma_wake                             # (M-1,)
+
+        # With the newest shed vortex = -(sigma^n - sigma^{n-1}), sigma = total bound circulation:
+        # K Gamma^n = upwash u^n - wake_0 sigma^{n-1} - sum_{j>=1} wake_j shed^{n-j},
+        # K = bound - wake_0 1^T. Only sigma = 1^T Gamma and the six functionals of Gamma are
+        # needed, so K is solved from the left for those seven rows (cost N^2 + N M, not N^2 M).
+        lu = scipy.linalg.lu_factor(bound - np.outer(wake[:, 0], np.ones(x_colloc.size)))
+        rows = scipy.linalg.lu_solve(lu, np.vstack([np.ones(x_vortex.size), functionals]).T, trans=1).T
+        sigma_row, load_rows = rows[0], rows[1:]                   # (N,), (6, N)
+        self.sigma_input = sigma_row @ upwash                      # (6,)
+        sigma_wake = sigma_row @ wake[:, 1:]                       # (M-1,)
         # sigma^n + g sigma^{n-1} + sum_{j>=1} beta_j (sigma^{n-j-1} - sigma^{n-j}) = F^n
         self.sigma_denominator = np.concatenate(
-            [[1.0, ones @ gamma_sigma - sigma_wake[0]], -np.diff(sigma_wake), sigma_wake[-1:]])
-        self.load_input = functionals @ gamma_input               # (6, 6)
-        self.load_sigma = functionals @ gamma_sigma               # (6,)
+            [[1.0, sigma_row @ wake[:, 0] - sigma_wake[0]], -np.diff(sigma_wake), sigma_wake[-1:]])
+        self.load_input = load_rows @ upwash                       # (6, 6)
+        self.load_sigma = load_rows @ wake[:, 0]                   # (6,)
         # Kernel of sum_{j>=1} load_wake_j shed^{n-j}, delayed one step.
-        self.load_wake = np.hstack([np.zeros((6, 1)), functionals @ gamma_wake])
+        self.load_wake = np.hstack([np.zeros((6, 1)), load_rows @ wake[:, 1:]])
 
     def loads(self, inputs):
         """Loads [C_l, C_m, C_beta], shape (n, 3), for inputs [xi, rate] (n, 6) from rest."""
