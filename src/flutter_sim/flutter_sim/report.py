@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from .cli.analyze import V_MIN, analyze, format_table
+from .cli.analyze import analyze, format_table, lowest_speed
 from .flaps import FLAP_KINDS, plot_flap_shapes
 from .flutter import flutter_boundary_over_mach, plot_flutter_boundary, plot_root_locus
 from .pk import pk_flutter
@@ -136,7 +136,7 @@ def write_open_loop_report(out_dir, params=None, flap_kinds=FLAP_KINDS, table_ma
                             titles=[f"{k}, Mach {last:g}" for k in flap_kinds],
                             flutter_results=results_by_mach[last])
 
-    boundary = flutter_boundary_over_mach(params, flap_kinds[plain], boundary_machs, v_min=V_MIN,
+    boundary = flutter_boundary_over_mach(params, flap_kinds[plain], boundary_machs, v_min=lowest_speed(params),
                                           progress=progress)
     _write_csv(out("fig10_flutter_boundary.csv"), ("mach", "flutter_speed", "flutter_speed_reduced",
                                                    "frequency_ratio", "unstable_mode"),
@@ -151,8 +151,8 @@ def write_open_loop_report(out_dir, params=None, flap_kinds=FLAP_KINDS, table_ma
                                      f"(na={rom.na}, nb={rom.nb})")
     _write_csv(out("rom_order_selection.csv"), ("na", "nb", "max_heldout_nrmse"), rom.order_errors.tolist())
 
-    pk = pk_flutter(params, v_min=V_MIN)
-    pk_locked = pk_flutter(params, flap_locked=True, v_min=V_MIN)
+    pk = pk_flutter(params, v_min=lowest_speed(params))
+    pk_locked = pk_flutter(params, flap_locked=True, v_min=lowest_speed(params))
     rom_plain0 = next((r for r in rows if r["flap"] == "plain" and r["mach"] == 0.0), None)
     check_rows = [["p-k (exact Theodorsen)", pk.flutter_speed_reduced, pk.frequency_ratio, pk.unstable_mode]]
     if rom_plain0 and rom_plain0["flutter_speed"] is not None:

@@ -8,7 +8,14 @@ import numpy as np
 from ..errors import InputError
 
 HELP = "open-loop flutter analysis: ROM root locus (any flap, Mach) or exact-Theodorsen p-k (plain, Mach 0)"
+# Lowest scanned v*; branches are seeded there. Lower for heavy sections (large mu), so that
+# U / (b omega_alpha) = v* sqrt(mu) starts at 0.3 at most.
 V_MIN = 0.05
+
+
+def lowest_speed(params):
+    """Seed speed v*_min of the scan for this section."""
+    return min(V_MIN, 0.3 / math.sqrt(params.mu))
 
 
 def add_arguments(parser):
@@ -44,7 +51,7 @@ def analyze(params, flap_kinds, mach, method, v_max=2.0, progress=True):
     rows : list of dict
         One per flap kind, keys as in the ``--json`` output.
     loci : list of RootLocus
-        Tracked structural branches from ``V_MIN`` to 1.25 v*_f (or to ``v_max``).
+        Tracked structural branches from :func:`lowest_speed` to 1.25 v*_f (or to ``v_max``).
     results : list of (FlutterResult or None)
     """
     from ..flutter import StateMatrixTracker, find_flutter, track
@@ -54,16 +61,20 @@ def analyze(params, flap_kinds, mach, method, v_max=2.0, progress=True):
 
     rows, loci, results = [], [], []
     roms = get_roms(params, flap_kinds, mach, progress=progress) if method == "rom" else {}
+    v_min = lowest_speed(params)
     for kind in flap_kinds:
-        if method == "pk":
-            result = pk_flutter(params, v_min=V_MIN, v_max=v_max)
-            tracker = PkTracker(params)
-        else:
-            model = AeroelasticModel(params, roms[kind])
-            result = find_flutter(model.state_matrix, V_MIN, v_max, mu=params.mu)
-            tracker = StateMatrixTracker(model.state_matrix)
+        try:
+            if method == "pk":
+                result = pk_flutter(params, v_min=v_min, v_max=v_max)
+                tracker = PkTracker(params)
+            else:
+                model = AeroelasticModel(params, roms[kind])
+                result = find_flutter(model.state_matrix, v_min, v_max, mu=params.mu)
+                tracker = StateMatrixTracker(model.state_matrix)
+        except ValueError as exc:  # unstable already at the lowest speed
+            raise InputError(f"{kind} flap: {exc}") from None
         v_end = min(v_max, 1.25 * result.flutter_speed) if result else v_max
-        loci.append(track(tracker, np.linspace(V_MIN, v_end, 120)))
+        loci.append(track(tracker, np.linspace(v_min, v_end, 120)))
         results.append(result)
         row = {"flap": kind, "mach": mach, "method": method,
                "flutter_speed": result.flutter_speed if result else None,
