@@ -9,7 +9,7 @@ from mcap.reader import make_reader
 from flutter_controller.cli.main import main
 from flutter_sim.bag.reader import Bag
 from flutter_sim.errors import InputError
-from test_bag_writers import TYPES, decaying_history, write_mcap_ros2, write_rosbag2_like
+from test_bag_writers import TYPES, _loop_records as _records, decaying_history, write_mcap_ros2, write_rosbag2_like
 
 DROPPED = (10, 11, 500)
 
@@ -87,11 +87,14 @@ def test_truncated_mid_chunk_reads_the_intact_chunks(bags, history, tmp_path):
     bag = Bag(str(tmp_path / "cut"))
     steps = bag.columns({"/flutter/measurement": ["step"]})["/flutter/measurement"].column("step")
     intact = chunks[: len(chunks) // 2]
-    # Messages are written in log-time order: the intact ones are those up to the last intact chunk's end.
+    # Messages are written in log-time order: the intact ones are those up to the last intact
+    # chunk's end, then those recovered from the start of the cut chunk.
     last_time = intact[-1].message_end_time
-    written_steps = [s for s in history.steps if history.measurement_publish_ns(int(s)) + 2000 <= last_time]
-    np.testing.assert_array_equal(steps, written_steps)
+    in_intact_chunks = sum(1 for *_, log_ns, _, _ in _records(history) if log_ns <= last_time)
     report = bag.report
+    assert report.messages_read == in_intact_chunks + report.salvaged_messages
+    np.testing.assert_array_equal(steps, history.steps[: steps.size])
+    assert steps.size >= sum(1 for s in history.steps if history.measurement_publish_ns(int(s)) + 2000 <= last_time)
     assert report.truncated and not report.data_complete
     assert report.chunks_read == len(intact)
     assert intact[-1].chunk_start_offset + intact[-1].chunk_length <= report.intact_bytes <= cut_chunk.chunk_start_offset

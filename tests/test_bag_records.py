@@ -89,3 +89,29 @@ def test_corrupt_chunk_is_reported_not_parsed():
         for item in iter_records(handle):
             assert item[0] != "message"
     assert broken.value.kind == "chunk"
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE],
+                         ids=["zstd", "lz4", "uncompressed"])
+def test_complete_messages_of_a_cut_chunk_are_recovered(compression):
+    buffer = io.BytesIO()
+    writer = Writer(buffer, chunk_size=4 * 1024 * 1024, compression=compression)  # one chunk
+    writer.start(profile="ros2", library="test")
+    channel = writer.register_channel("/t", "cdr", writer.register_schema("s", "ros2msg", b"uint8[] d\n"))
+    payloads = [bytes((k * 7 + j * j) % 251 for j in range(1024)) for k in range(600)]  # ~600 KiB: several zstd blocks
+    for k, payload in enumerate(payloads):
+        writer.add_message(channel, log_time=k, data=payload, publish_time=k)
+    writer.finish()
+    data = buffer.getvalue()
+    chunk = make_reader(io.BytesIO(data)).get_summary().chunk_indexes[0]
+    cut = chunk.chunk_start_offset + int(0.8 * chunk.chunk_length)
+    handle = io.BytesIO(data[:cut])
+    handle.read(8)
+    got = []
+    with pytest.raises(BrokenRecord) as broken:
+        for item in iter_records(handle):
+            if item[0] == "message":
+                got.append(item[4])
+    assert broken.value.kind == "chunk" and broken.value.salvaged == len(got)
+    assert len(got) >= 100  # whole compressed blocks of the 80 % present decode (zstd blocks: 128 KiB)
+    assert got == payloads[: len(got)]

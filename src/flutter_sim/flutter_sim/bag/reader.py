@@ -46,6 +46,9 @@ class ReadReport:
         The data section ended properly (DataEnd seen): only the summary was lost.
     expected_messages : int or None
         Message count recorded in ``metadata.yaml``, when the bag directory has one.
+    salvaged_messages : int
+        Messages recovered from the intact start of the cut chunk (included in
+        ``messages_read``).
     """
 
     file_bytes: int = 0
@@ -56,6 +59,7 @@ class ReadReport:
     broken_record: str = ""
     data_complete: bool = False
     expected_messages: Optional[int] = None
+    salvaged_messages: int = 0
 
     @property
     def lost_bytes(self) -> int:
@@ -81,9 +85,11 @@ class ReadReport:
                      if lost is not None else "an unknown number of messages")
         what = (f"a cut {self.broken_record} record and everything after it" if self.broken_record
                 else "no partial record; the footer is missing")
+        salvaged = (f" (recovered {self.salvaged_messages} messages from the start of the cut chunk)"
+                    if self.salvaged_messages else "")
         return (f"bag is truncated: read {self.chunks_read} intact chunks, {self.messages_read} messages "
                 f"({self.intact_bytes} of {self.file_bytes} bytes); lost the last {self.lost_bytes} "
-                f"bytes ({what}), {lost_text}")
+                f"bytes ({what}){salvaged}, {lost_text}")
 
 
 @dataclass(eq=False)  # identity-hashed: used as a dict key per pass
@@ -328,6 +334,7 @@ class Bag:
                 except BrokenRecord as broken:
                     report.truncated = True
                     report.broken_record = broken.kind
+                    report.salvaged_messages = broken.salvaged
                     # A later file cannot be trusted to continue where this one broke off.
                     return
 

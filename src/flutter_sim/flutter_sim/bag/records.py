@@ -5,7 +5,8 @@ message-index records that follow each chunk (one Python call per indexed messag
 a ``Message`` object per message; on a 1e6-message bag that is most of the reading time. This
 module walks the same records (MCAP spec: opcode u8, length u64, body) with whole-record reads,
 skips index and statistics records unparsed, splits decompressed chunks with
-``struct.unpack_from``, and still uses mcap's own record classes for the records it keeps
+``struct.unpack_from``, recovers the complete messages at the start of a chunk that was cut,
+and still uses mcap's own record classes for the records it keeps
 (Header, Schema, Channel, Metadata). It never seeks, so it also reads a file still being
 written or cut short. ``tests/test_bag_records.py`` checks it against StreamReader.
 """
@@ -46,9 +47,10 @@ Item = tuple
 class BrokenRecord(Exception):
     """The stream ends inside a record or a record is unreadable; ``kind`` names it."""
 
-    def __init__(self, kind: str, reason: str):
+    def __init__(self, kind: str, reason: str, salvaged: int = 0):
         super().__init__(f"{kind} record: {reason}")
         self.kind = kind
+        self.salvaged = salvaged  # messages recovered from the start of a cut chunk
 
 
 def _kind(opcode: int) -> str:
@@ -72,48 +74,85 @@ def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
     raise BrokenRecord("chunk", f"compression {compression!r} not available")
 
 
-def split_chunk(body: bytes) -> List[Item]:
-    """All items of one chunk record body (decompressed, CRC-checked), or BrokenRecord."""
-    try:
-        _, _, uncompressed_size, crc, name_length = _CHUNK_HEADER.unpack_from(body, 0)
-        offset = _CHUNK_HEADER.size
-        compression = body[offset:offset + name_length].decode()
-        offset += name_length
-        (records_length,) = _U64.unpack_from(body, offset)
-        offset += 8
-        compressed = body[offset:offset + records_length]
-        if len(compressed) != records_length:
-            raise BrokenRecord("chunk", "records shorter than declared")
-        data = _decompress(compression, compressed, uncompressed_size)
-    except BrokenRecord:
-        raise
-    except Exception as exc:  # struct.error, zstd/lz4 errors, bad UTF-8: a damaged chunk
-        raise BrokenRecord("chunk", f"{type(exc).__name__}: {exc}") from None
-    if len(data) != uncompressed_size:
-        raise BrokenRecord("chunk", f"{len(data)} bytes decompressed, {uncompressed_size} declared")
-    if crc and zlib.crc32(data) != crc:
-        raise BrokenRecord("chunk", "CRC mismatch")
-    items: List[Item] = []
+def _decompress_prefix(compression: str, data: bytes) -> bytes:
+    """As much of a cut compressed stream as decodes (whole zstd blocks / lz4 blocks)."""
+    if compression == "":
+        return data
+    if compression == "zstd" and zstandard is not None:
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    if compression == "lz4" and lz4_frame is not None:
+        return lz4_frame.LZ4FrameDecompressor().decompress(data)
+    return b""
+
+
+def _chunk_header(body: bytes) -> Tuple[int, int, str, bytes]:
+    """(uncompressed size, CRC, compression, compressed records) of a chunk body; the records
+    may be shorter than declared when the body is cut."""
+    _, _, uncompressed_size, crc, name_length = _CHUNK_HEADER.unpack_from(body, 0)
+    offset = _CHUNK_HEADER.size
+    compression = body[offset:offset + name_length].decode()
+    offset += name_length
+    (records_length,) = _U64.unpack_from(body, offset)
+    offset += 8
+    return uncompressed_size, crc, compression, body[offset:offset + records_length]
+
+
+def _split_records(data: bytes, items: List[Item]) -> bool:
+    """Append the items of decompressed chunk records to ``items``; False if the last record
+    runs past the end of ``data``."""
     position, end = 0, len(data)
     message_opcode = Opcode.MESSAGE
     unpack_header = _RECORD_HEADER.unpack_from
     unpack_message = _MESSAGE_HEADER.unpack_from
+    while position < end:
+        if position + 9 > end:
+            return False
+        opcode, length = unpack_header(data, position)
+        start = position + 9
+        position = start + length
+        if position > end:
+            return False
+        if opcode == message_opcode:
+            channel_id, _, log_time, publish_time = unpack_message(data, start)
+            items.append(("message", channel_id, log_time, publish_time, data[start + 22:position]))
+        elif opcode in _KEPT:
+            items.append(("record", _parse_kept(opcode, data[start:position])))
+    return True
+
+
+def split_chunk(body: bytes) -> List[Item]:
+    """All items of one chunk record body (decompressed, CRC-checked), or BrokenRecord."""
+    items: List[Item] = []
     try:
-        while position < end:
-            opcode, length = unpack_header(data, position)
-            start = position + 9
-            position = start + length
-            if position > end:
-                raise BrokenRecord("chunk", "inner record runs past the chunk")
-            if opcode == message_opcode:
-                channel_id, _, log_time, publish_time = unpack_message(data, start)
-                items.append(("message", channel_id, log_time, publish_time, data[start + 22:position]))
-            elif opcode in _KEPT:
-                items.append(("record", _parse_kept(opcode, data[start:position])))
+        uncompressed_size, crc, compression, compressed = _chunk_header(body)
+        data = _decompress(compression, compressed, uncompressed_size)
+        if len(data) != uncompressed_size:
+            raise BrokenRecord("chunk", f"{len(data)} bytes decompressed, {uncompressed_size} declared")
+        if crc and zlib.crc32(data) != crc:
+            raise BrokenRecord("chunk", "CRC mismatch")
+        if not _split_records(data, items):
+            raise BrokenRecord("chunk", "inner record runs past the chunk")
     except BrokenRecord:
         raise
-    except Exception as exc:
+    except Exception as exc:  # struct.error, zstd/lz4 errors, bad UTF-8: a damaged chunk
         raise BrokenRecord("chunk", f"{type(exc).__name__}: {exc}") from None
+    return items
+
+
+def salvage_cut_chunk(partial_body: bytes) -> List[Item]:
+    """Items of the complete inner records at the start of a chunk cut short.
+
+    The compressed stream is decoded as far as it goes and split up to the first incomplete
+    record; a cut file is a prefix of the real one, so these records are as written (the
+    chunk's CRC covers the whole chunk and cannot be checked). Returns [] when nothing is
+    recoverable.
+    """
+    items: List[Item] = []
+    try:
+        _, _, compression, compressed = _chunk_header(partial_body)
+        _split_records(_decompress_prefix(compression, compressed), items)
+    except Exception:  # a header cut too short, or a stream that does not decode: nothing to salvage
+        return items
     return items
 
 
@@ -146,7 +185,10 @@ def iter_records(handle: BinaryIO, consumed: Optional[Callable[[int], None]] = N
             raise BrokenRecord(kind, f"length {length} exceeds {RECORD_SIZE_LIMIT_BYTES}")
         body = read(length)
         if len(body) < length:
-            raise BrokenRecord(kind, f"cut after {len(body)} of {length} bytes")
+            salvaged = salvage_cut_chunk(body) if opcode == Opcode.CHUNK else []
+            yield from salvaged
+            raise BrokenRecord(kind, f"cut after {len(body)} of {length} bytes",
+                               salvaged=sum(1 for item in salvaged if item[0] == "message"))
         if opcode == Opcode.CHUNK:
             yield from split_chunk(body)
             yield ("chunk_end",)
