@@ -7,7 +7,7 @@ baseline measured in the same run (the shortest history with the bounded wake): 
 wake stays near 1, the unbounded one grows with the history. Also prints the time of a
 3000-step history (the ROM builder's use) and the solver's build time.
 
-Usage: .venv/bin/python bench/bench_vortex.py [--steps 1000 2000 4000 8000] [--wake 300]
+Usage: .venv/bin/python bench/bench_vortex.py [--steps 1000 2000 4000 8000 16000] [--wake 300]
 """
 import argparse
 import os
@@ -32,7 +32,7 @@ def random_motion(ds, n_steps, seed=0):
     return Motion(ds, np.cumsum(rate, axis=0) * ds, rate)
 
 
-def best_time(function, repeats=3):
+def best_time(function, repeats=5):
     """Shortest wall time of `repeats` calls [s]."""
     times = []
     for _ in range(repeats):
@@ -44,7 +44,7 @@ def best_time(function, repeats=3):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, nargs="+", default=[1000, 2000, 4000, 8000])
+    parser.add_argument("--steps", type=int, nargs="+", default=[1000, 2000, 4000, 8000, 16000])
     parser.add_argument("--wake", type=float, default=300.0, help="bounded wake length [semichords]")
     args = parser.parse_args()
 

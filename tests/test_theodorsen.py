@@ -87,7 +87,7 @@ def test_T10_is_flap_effectiveness(c):
 def test_T_values_and_identities():
     T = naca496_T(KARPEL_C, KARPEL_A)
     assert 2 * T["T10"] == pytest.approx(3.455, abs=5e-4)
-    # Algebraic relations between the functions stated in Theodorsen's report.
+    # T2 = T4 (T11 + T12) / 4 follows from the definitions; it catches a typo in any of the four.
     assert T["T2"] == pytest.approx(T["T4"] * (T["T11"] + T["T12"]) / 4, rel=1e-12)
     assert T["T6"] == T["T2"]
     assert set(T) == {f"T{i}" for i in range(1, 15)}
