@@ -49,7 +49,7 @@ from flutter_sim.errors import InputError
 from flutter_sim.flaps import mode_shape, mode_slope
 
 MAX_MACH = 0.7
-SOLVER_VERSION = 1
+SOLVER_VERSION = 2  # bumped when the output for given settings changes
 # The vortex of the sheet shed during one step sits at the sheet's quarter point.
 _WAKE_OFFSET = 0.25
 
