@@ -1,5 +1,6 @@
 """The struct fast path of flutter_sim.bag.cdr against mcap_ros2's decoder, field by field."""
 import random
+import struct
 
 import pytest
 from mcap.records import Schema
@@ -135,3 +136,16 @@ def test_arrays_of_messages_fall_back_to_the_decoder():
 def test_unknown_field_is_rejected():
     with pytest.raises(KeyError):
         compile_fast_extractor(TYPES["/clock"], schema_text(TYPES["/clock"]), ["clock.seconds"])
+
+
+def test_big_endian_payload_goes_to_the_other_decoder():
+    type_name = TYPES["/clock"]
+    text = schema_text(type_name)
+    schema = Schema(id=3, name=type_name, encoding="ros2msg", data=text.encode())
+    decoder = compile_decoder_extractor(schema, ["clock.sec", "clock.nanosec"], DecoderFactory())
+    extract = compile_fast_extractor(type_name, text, ["clock.sec", "clock.nanosec"], other_encoding=decoder)
+    big_endian = b"\x00\x00\x00\x00" + struct.pack(">iI", 12, 345)  # encapsulation CDR_BE
+    little_endian = b"\x00\x01\x00\x00" + struct.pack("<iI", 12, 345)
+    assert extract(big_endian) == extract(little_endian) == (12, 345)
+    with pytest.raises(ValueError):
+        compile_fast_extractor(type_name, text, ["clock.sec"])(big_endian)

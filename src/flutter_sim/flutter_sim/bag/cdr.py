@@ -128,8 +128,9 @@ def _check_requested(leaves: Sequence[Leaf], fields: Sequence[str], schema_name:
             raise KeyError(f"{schema_name} has no leaf field {field!r}")
 
 
-def compile_fast_extractor(schema_name: str, schema_text: str,
-                           fields: Sequence[str]) -> Optional[Callable[[bytes], tuple]]:
+def compile_fast_extractor(schema_name: str, schema_text: str, fields: Sequence[str],
+                           other_encoding: Optional[Callable[[bytes], tuple]] = None
+                           ) -> Optional[Callable[[bytes], tuple]]:
     """Extractor of the leaves ``fields`` reading little-endian CDR with ``struct``.
 
     Parameters
@@ -138,13 +139,15 @@ def compile_fast_extractor(schema_name: str, schema_text: str,
         The bag's Schema record (name and decoded ``ros2msg`` text).
     fields : sequence of str
         Dotted leaf paths to extract, in the order of the returned tuple.
+    other_encoding : callable, optional
+        Extractor for payloads that are not plain little-endian CDR (e.g. big-endian), such
+        as :func:`compile_decoder_extractor`'s; without it those raise ``ValueError``.
 
     Returns
     -------
     callable or None
         ``extract(data) -> tuple``; None when the schema has a field this path does not
-        support (the caller then uses :func:`compile_decoder_extractor`). ``extract`` raises
-        ``ValueError`` for big-endian or non-plain CDR payloads.
+        support (the caller then uses :func:`compile_decoder_extractor`).
 
     Raises
     ------
@@ -199,7 +202,9 @@ def compile_fast_extractor(schema_name: str, schema_text: str,
 
     def extract(data: bytes) -> tuple:
         if data[1] != 1:
-            raise ValueError("CDR payload is not plain little-endian CDR")
+            if other_encoding is None:
+                raise ValueError("CDR payload is not plain little-endian CDR")
+            return other_encoding(data)
         out = [None] * n_fields
         offset = 0  # relative to the end of the 4-byte encapsulation header
         for index, step in enumerate(program):

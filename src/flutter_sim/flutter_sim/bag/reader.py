@@ -423,10 +423,9 @@ class Bag:
             raise InputError(f"{self.path}: {channel.topic} ({schema.name}) has no field "
                              f"{', '.join(missing)}")
         text = schema.data.decode()
-        extract = compile_fast_extractor(schema.name, text, fields) if fast else None
-        if extract is None:
-            extract = compile_decoder_extractor(schema, fields, self._factory)
-        return extract
+        decoder = compile_decoder_extractor(schema, fields, self._factory)
+        extract = compile_fast_extractor(schema.name, text, fields, other_encoding=decoder) if fast else None
+        return extract or decoder
 
     def leaf_types(self, channel: ChannelInfo) -> List[Leaf]:
         """Decodable leaves of a channel's message type, [] when it is not CDR/ros2msg."""
