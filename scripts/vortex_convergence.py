@@ -39,7 +39,7 @@ def errors(response, reference):
     """Largest magnitude [%] and phase [deg] errors: pitch/plunge C_l, C_m and flap column."""
     ratio = response / reference
     mag, phase = 100 * np.abs(np.abs(ratio) - 1), np.abs(np.degrees(np.angle(ratio)))
-    # k >= 0.2 separates the lattice error from the wake truncation, which dominates at low k.
+    # k >= 0.2 separates the lattice error from the wake truncation, largest at low k.
     high = slice(2, None) if len(ratio) == len(K_CHECK) else slice(None)
     return {"pitch_plunge_mag_pct": mag[:, :2, :2].max(), "pitch_plunge_phase_deg": phase[:, :2, :2].max(),
             "flap_mag_pct": mag[:, :, 2].max(), "flap_phase_deg": phase[:, :, 2].max(),
@@ -48,12 +48,9 @@ def errors(response, reference):
 
 def panel_study(reference):
     rows = []
-    # Single lattices with the default wake; the extrapolation, far more accurate, with a
-    # long wake so that its truncation (about 0.2 % at the default 300) does not mask it.
-    cases = [(n, 1, 300.0) for n in (10, 20, 40, 80, 160)] + [(n, 3, 1200.0) for n in (10, 20)]
-    for n_panels, levels, wake_length in tqdm(cases, desc="panels"):
-        solver = VortexLatticeSolver(A, C, 1, n_panels=n_panels, ds=2.0 / n_panels, levels=levels,
-                                     wake_length=wake_length)
+    cases = [(n, 1) for n in (10, 20, 40, 80, 160)] + [(n, 3) for n in (10, 20, 40)]
+    for n_panels, levels in tqdm(cases, desc="panels"):
+        solver = VortexLatticeSolver(A, C, 1, n_panels=n_panels, ds=2.0 / n_panels, levels=levels)
         rows.append({"study": "panels", "n_panels": n_panels, "levels": levels,
                      "lattice_step": 2.0 / n_panels, "sample_ds": solver.ds, "wake_length": solver.wake_length,
                      **errors(solver.frequency_response(K_CHECK), reference)})
@@ -105,7 +102,7 @@ def plot(rows, out_dir):
     for levels, style in ((1, "o-"), (3, "s--")):
         subset = [r for r in panels if r["levels"] == levels]
         n = [r["n_panels"] for r in subset]
-        label = "single lattice" if levels == 1 else "Richardson N, 2N, 4N (wake 1200)"
+        label = "single lattice" if levels == 1 else "Richardson N, 2N, 4N"
         axes[0].loglog(n, [r["pitch_plunge_mag_pct"] for r in subset], style, label=f"pitch/plunge, {label}")
         axes[0].loglog(n, [r["flap_mag_pct"] for r in subset], style, alpha=0.6, label=f"flap, {label}")
         axes[0].loglog(n, [r["pitch_plunge_mag_pct_k_ge_0.2"] for r in subset], style, alpha=0.4,

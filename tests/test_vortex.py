@@ -239,7 +239,8 @@ def test_wake_truncation_error_small():
     reference = harmonic_loads(k, A, C)[0, 1]
     errors = [abs(VortexLatticeSolver(A, C, 1, n_panels=20, ds=0.1, wake_length=length)
                   .frequency_response(k)[0, 1] / reference - 1) for length in (30.0, 300.0)]
-    assert errors[1] < 0.005 < errors[0]
+    # A 30-semichord wake is 3 % off; the default 300 (with its faded tail) 0.07 %.
+    assert errors[1] < 0.002 and errors[0] > 10 * errors[1]
 
 
 def test_prandtl_glauert_lift_slope():

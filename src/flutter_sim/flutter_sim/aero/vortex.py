@@ -12,9 +12,12 @@ Model (non-dimensional: lengths in b, velocities in U, time s = U t / b, circula
   change of the total bound circulation. The linear flat wake convects at U, so in the
   section's frame the vortex shed j steps ago sits at x = 1 + (j + 1/4) step (the sheet shed
   during one step lumped at its quarter point, the lattice rule of the bound panels; the time
-  step equals the panel width so the wake continues the lattice). A wake vortex is dropped
-  once it is `wake_length` semichords behind the trailing edge, which bounds the cost per
-  step; the error this makes (largest at low k) is measured in the tests.
+  step equals the panel width so the wake continues the lattice). The wake is kept for
+  `wake_length` semichords behind the trailing edge, which bounds the cost per step; the
+  influence of its vortices fades out by a raised cosine over the last half of that
+  length (a hard cut leaves an error of order 1/wake_length from the dropped vorticity,
+  0.25 % at 300 semichords; the window brings it to 0.015 % for k >= 0.05, 0.15 % at
+  k = 0.02). Kelvin's theorem is untouched: only the induced velocity is windowed.
 * Loads from the linearized unsteady Bernoulli equation, Delta p / (rho U^2) =
   gamma + d/ds Gamma(x), with Gamma(x) the bound circulation ahead of x (each panel's
   circulation counted from the panel mid-point); C_m about x = a; C_beta by virtual work of
@@ -49,9 +52,11 @@ from flutter_sim.errors import InputError
 from flutter_sim.flaps import mode_shape, mode_slope
 
 MAX_MACH = 0.7
-SOLVER_VERSION = 2  # bumped when the output for given settings changes
+SOLVER_VERSION = 3  # bumped when the output for given settings changes
 # The vortex of the sheet shed during one step sits at the sheet's quarter point.
 _WAKE_OFFSET = 0.25
+# Fraction of the kept wake over which its influence fades out (raised cosine).
+_WAKE_TAPER = 0.5
 
 
 # Richardson weights for nested lattices N, 2N, 4N with errors e1/N + e2/N^2 + ...:
@@ -239,6 +244,8 @@ class _Lattice:
         # Upwash at x_i of a unit clockwise (lift-positive) vortex at x_j.
         bound = -1.0 / (2.0 * np.pi * (x_colloc[:, None] - x_vortex[None, :]))
         wake = -1.0 / (2.0 * np.pi * (x_colloc[:, None] - x_wake[None, :]))
+        fade = np.clip((x_wake - 1.0 - (1.0 - _WAKE_TAPER) * wake_length) / (_WAKE_TAPER * wake_length), 0.0, 1.0)
+        wake *= (0.5 + 0.5 * np.cos(np.pi * fade))[None, :]
         # Required upwash -(dz/ds + dz/dx) per unit [h/b, alpha, beta, rates].
         upwash = np.zeros((x_colloc.size, 6))
         upwash[:, 1] = -1.0
