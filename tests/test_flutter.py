@@ -94,3 +94,19 @@ def test_root_locus_follows_branches_through_frequency_crossing():
     np.testing.assert_allclose(locus.eigenvalues[:, 0], -0.025 + 1j * (1.0 + v_grid), atol=1e-9)
     np.testing.assert_allclose(locus.eigenvalues[:, 1], -0.1 + 1j * (2.0 - v_grid), atol=1e-9)
     assert locus.mode_names == ("dof0", "dof1")
+
+
+def test_flutter_boundary_over_mach_matches_prandtl_glauert_pk():
+    # The vortex solver applies Prandtl-Glauert; the p-k reference with the same factor on the
+    # exact Theodorsen loads checks the ROM pipeline away from Mach 0.
+    from flutter_sim.flutter import flutter_boundary_over_mach
+    from flutter_sim.pk import pk_flutter
+    from flutter_sim.structure import preset
+
+    params = preset("karpel1981")
+    boundary = flutter_boundary_over_mach(params, "plain", [0.0, 0.6])
+    for mach, result in boundary:
+        reference = pk_flutter(params, mach=mach)
+        assert result.flutter_speed == pytest.approx(reference.flutter_speed, rel=0.01)
+        assert result.frequency_ratio == pytest.approx(reference.frequency_ratio, rel=0.01)
+    assert boundary[1][1].flutter_speed < boundary[0][1].flutter_speed

@@ -346,7 +346,7 @@ def flutter_boundary_over_mach(params, flap_kind, machs, v_min=0.02, v_max=2.0, 
     return boundary
 
 
-def plot_flutter_boundary(boundaries, path, reference=None):
+def plot_flutter_boundary(boundaries, path, references=None):
     """Flutter boundary figure (paper Fig. 10): v*_f over Mach, one line per flap kind.
 
     Parameters
@@ -355,8 +355,8 @@ def plot_flutter_boundary(boundaries, path, reference=None):
         ``{flap_kind: [(mach, FlutterResult or None), ...]}``.
     path : str or path-like
         PNG file.
-    reference : sequence of (mach, v_star), optional
-        Points drawn for comparison (e.g. the paper's plain-flap value).
+    references : dict, optional
+        ``{label: [(mach, v_star), ...]}`` drawn as markers for comparison.
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -367,8 +367,8 @@ def plot_flutter_boundary(boundaries, path, reference=None):
         points = [(m, r.flutter_speed) for m, r in boundary if r is not None]
         if points:
             ax.plot(*zip(*points), "o-", label=kind)
-    if reference:
-        ax.plot(*zip(*reference), "k*", ms=10, label="paper (its own structure)")
+    for (label, points), marker in zip((references or {}).items(), ("k*", "rx", "g+")):
+        ax.plot(*zip(*points), marker, ms=9, label=label)
     ax.set_xlabel("Mach number")
     ax.set_ylabel("flutter speed v*_f")
     ax.grid(True, alpha=0.3)

@@ -8,6 +8,10 @@ In structural time tau each branch p solves
 with S = diag(-1, 2, 2) turning [C_l, C_m, C_beta] into the generalized forces of Eq. 7. The
 branch p(v*) is iterated to a fixed point in k at every speed; at Re(p) = 0 the p-k solution
 is the exact harmonic (flutter) solution. Tracking and bisection are those of :mod:`flutter`.
+
+``mach > 0`` divides the loads by sqrt(1 - M^2) (Prandtl-Glauert, the approximation the vortex
+solver makes): a consistency reference for the ROM pipeline at Mach > 0, not compressible
+unsteady theory.
 """
 import numpy as np
 
@@ -31,10 +35,15 @@ class PkTracker:
     params : SectionParameters
     flap_locked : bool
         Drop the flap DOF (2-DOF plunge-pitch section with the flap rigidly locked).
+    mach : float
+        Prandtl-Glauert factor 1 / sqrt(1 - M^2) on the loads, 0 <= mach < 1.
     """
 
-    def __init__(self, params, flap_locked=False):
+    def __init__(self, params, flap_locked=False, mach=0.0):
+        if not 0.0 <= mach < 1.0:
+            raise ValueError(f"Prandtl-Glauert needs 0 <= mach < 1, got {mach}")
         self.params = params
+        self.compressibility = 1.0 / np.sqrt(1.0 - mach ** 2)
         self.dofs = [0, 1] if flap_locked else [0, 1, 2]
         index = np.ix_(self.dofs, self.dofs)
         self.mass = mass_matrix(params)[index]
@@ -44,7 +53,7 @@ class PkTracker:
 
     def eigenvalues(self, v_star, k):
         """All eigenvalues p (tau time) of the flutter matrix with loads frozen at reduced frequency k."""
-        q = v_star ** 2 / np.pi
+        q = self.compressibility * v_star ** 2 / np.pi
         loads = (COEFFICIENT_TO_FORCE @ harmonic_loads(k, self.params.a, self.params.hinge_c))[self.index]
         n = len(self.dofs)
         a = np.zeros((2 * n, 2 * n), dtype=complex)
@@ -89,14 +98,16 @@ class PkTracker:
         return self.advance(middle, v_star, depth + 1)
 
 
-def pk_flutter(params, flap_locked=False, v_min=0.02, v_max=2.0, n_grid=40, rtol=1e-6):
-    """Flutter of the plain-flap section at Mach 0 by the p-k method (exact C(k)).
+def pk_flutter(params, flap_locked=False, v_min=0.02, v_max=2.0, n_grid=40, rtol=1e-6, mach=0.0):
+    """Flutter of the plain-flap section by the p-k method (exact C(k); Mach 0 unless ``mach``).
 
     Parameters
     ----------
     params : SectionParameters
     flap_locked : bool
         Plunge-pitch only (flap rigidly locked).
+    mach : float
+        Prandtl-Glauert-scaled loads (module docstring); 0 is the exact incompressible case.
     v_min, v_max : float
         Scanned v* range.
     n_grid : int
@@ -107,5 +118,5 @@ def pk_flutter(params, flap_locked=False, v_min=0.02, v_max=2.0, n_grid=40, rtol
     -------
     FlutterResult or None
     """
-    return first_crossing(PkTracker(params, flap_locked), v_min, v_max, mu=params.mu,
+    return first_crossing(PkTracker(params, flap_locked, mach), v_min, v_max, mu=params.mu,
                           n_grid=n_grid, rtol=rtol)

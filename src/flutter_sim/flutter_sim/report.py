@@ -138,12 +138,17 @@ def write_open_loop_report(out_dir, params=None, flap_kinds=FLAP_KINDS, table_ma
 
     boundary = flutter_boundary_over_mach(params, flap_kinds[plain], boundary_machs, v_min=lowest_speed(params),
                                           progress=progress)
+    pg_pk = [pk_flutter(params, v_min=lowest_speed(params), mach=m) for m, _ in boundary]
     _write_csv(out("fig10_flutter_boundary.csv"), ("mach", "flutter_speed", "flutter_speed_reduced",
-                                                   "frequency_ratio", "unstable_mode"),
-               [[m, r.flutter_speed, r.flutter_speed_reduced, r.frequency_ratio, r.unstable_mode] if r
-                else [m, None, None, None, None] for m, r in boundary])
+                                                   "frequency_ratio", "unstable_mode", "pk_prandtl_glauert"),
+               [([m, r.flutter_speed, r.flutter_speed_reduced, r.frequency_ratio, r.unstable_mode] if r
+                 else [m, None, None, None, None]) + [pk.flutter_speed if pk else None]
+                for (m, r), pk in zip(boundary, pg_pk)])
+    references = {"p-k, Theodorsen x Prandtl-Glauert": [(m, r.flutter_speed) for (m, _), r in zip(boundary, pg_pk)
+                                                         if r],
+                  "paper, plain flap (its own structure)": [(0.5, PAPER_PLAIN_MACH05_FLUTTER_SPEED)]}
     fig10 = plot_flutter_boundary({flap_kinds[plain]: boundary}, out("fig10_flutter_boundary.png"),
-                                  reference=[(0.5, PAPER_PLAIN_MACH05_FLUTTER_SPEED)])
+                                  references=references)
 
     rom = get_rom(params, flap_kinds[plain], last)
     fig5 = plot_rom_validation(rom, out("fig5_rom_validation.png"),
@@ -211,6 +216,12 @@ def write_open_loop_report(out_dir, params=None, flap_kinds=FLAP_KINDS, table_ma
     if len(check_rows) == 3:
         lines += [f"ROM pipeline vs p-k: {rel(check_rows[1][1], pk.flutter_speed_reduced)} in speed, "
                   f"{rel(check_rows[1][2], pk.frequency_ratio)} in frequency.", ""]
+    deviations = [abs(r.flutter_speed / pk.flutter_speed - 1.0) for (_, r), pk in zip(boundary, pg_pk) if r and pk]
+    if deviations:
+        lines += [f"Flutter boundary over Mach {min(boundary_machs):g}-{max(boundary_machs):g}: the ROM pipeline "
+                  "and a p-k solution with the Prandtl-Glauert factor on the exact Theodorsen loads (the "
+                  f"solver's own compressibility approximation) differ by at most {100 * max(deviations):.3f} % "
+                  "(`fig10_flutter_boundary.csv`).", ""]
     lines += [
         "## Figures",
         "",
