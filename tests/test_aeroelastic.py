@@ -8,7 +8,6 @@ import scipy.linalg
 from flutter_sim.aeroelastic import COEFFICIENT_TO_FORCE, AeroelasticModel, build_model
 from flutter_sim.flutter import find_flutter, root_locus
 from flutter_sim.pk import pk_flutter
-from flutter_sim.rom import frequency_response
 from flutter_sim.structure import SectionParameters, mass_matrix, preset, stiffness_matrix
 
 
