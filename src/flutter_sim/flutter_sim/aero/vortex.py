@@ -161,7 +161,8 @@ class VortexLatticeSolver:
 
         `simulate` sees the same response up to the interpolation of the samples: the
         cubic Hermite sub-steps imply a piecewise-linear acceleration, an error of order
-        (k ds)^2 / 12 in the apparent-mass loads (measured over k <= 1: 0.07 % at ds = 0.1,
+        (k ds)^2 / 12 in the apparent-mass loads (measured against Theodorsen over
+        0.05 <= k <= 1, fitted from time histories: 0.04 % at ds = 0.05, 0.15 % at ds = 0.1,
         0.3 % at ds = 0.2, 1.1 % at ds = 0.4; scripts/vortex_convergence.py).
 
         Parameters
