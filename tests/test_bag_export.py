@@ -7,7 +7,7 @@ import pytest
 from flutter_controller.cli.main import main
 from flutter_sim.bag.export import export_bag
 from flutter_sim.errors import InputError
-from test_bag_writers import decaying_history, write_mcap_ros2, write_rosbag2_like
+from test_bag_writers import TYPES, decaying_history, write_mcap_ros2, write_rosbag2_like
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +67,26 @@ def test_unknown_topic_is_an_error(written, tmp_path, capsys):
         export_bag(paths["rosbag2"], str(tmp_path), "csv", topics=["/nope"])
     assert main(["bag", "export", paths["rosbag2"], "-o", str(tmp_path), "--topic", "/nope"]) == 2
     assert "no topic /nope" in capsys.readouterr().err
+
+
+def test_topics_in_other_encodings_are_left_out_unless_asked_for(tmp_path):
+    from mcap.writer import Writer
+
+    from test_bag_writers import cdr_clock, schema_text
+
+    path = str(tmp_path / "mixed.mcap")
+    with open(path, "wb") as handle:
+        writer = Writer(handle)
+        writer.start(profile="", library="test")
+        json_channel = writer.register_channel("/json", "json", 0)
+        schema = writer.register_schema(TYPES["/clock"], "ros2msg", schema_text(TYPES["/clock"]).encode())
+        clock_channel = writer.register_channel("/clock", "cdr", schema)
+        writer.add_message(json_channel, 1, b'{"a": 1}', 1)
+        writer.add_message(clock_channel, 2, cdr_clock(5_000_000_001), 2)
+        writer.finish()
+    files = export_bag(path, str(tmp_path / "out"), "npz")
+    assert list(files) == ["/clock"]
+    clock = np.load(files["/clock"])
+    assert clock["clock.sec"].tolist() == [5] and clock["clock.nanosec"].tolist() == [1]
+    with pytest.raises(InputError, match="/json is not CDR"):
+        export_bag(path, str(tmp_path / "out"), "csv", topics=["/json"])

@@ -42,7 +42,7 @@ def export_bag(path: str, output_dir: str, file_format: str = "csv", topics: Opt
         padded); npz: one array per field (array fields 2-D), plus ``log_time_ns`` and
         ``publish_time_ns``.
     topics : sequence of str, optional
-        Topics to export, default all.
+        Topics to export, default every CDR/ros2msg topic.
 
     Returns
     -------
@@ -85,5 +85,9 @@ class _LazySpec(dict):
 
     def get(self, topic, default=None):
         if topic not in self and (self._wanted is None or topic in self._wanted):
-            self[topic] = self._bag.leaves(topic)
+            leaves = self._bag.leaves(topic)
+            # Topics in other encodings (JSON, protobuf, ...) are left out of an export of
+            # everything; asked for by name they reach the extractor, which says why not.
+            if leaves or self._wanted is not None:
+                self[topic] = leaves
         return super().get(topic, default)
