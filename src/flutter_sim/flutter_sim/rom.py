@@ -38,7 +38,6 @@ from .aero.source import Motion
 # Bump whenever the identification algorithm changes (the cache key includes it).
 ROM_FORMAT_VERSION = 2
 N_DOF = 3
-N_OUT = 3
 OUTPUT_NAMES = ("C_l", "C_m", "C_beta")
 # Discrete poles this close to z = -1 have no usable Tustin preimage.
 _TUSTIN_MARGIN = 1e-6
@@ -97,7 +96,7 @@ def training_motion(ds, settings=TrainingSettings()):
     the ARMA's inputs are the displacement samples only, so whatever rule links the
     training rate to them is what the ROM assumes for every motion. The exact piecewise-
     constant rate is the first-order backward difference (an O(k ds) half-sample lag on
-    smooth motions: 30-40 % held-out error with the vortex solver, which interpolates the
+    smooth motions: 30-40 % held-out error measured with the vortex solver, which interpolates the
     samples by cubic Hermite sub-steps); the third-order rule is exact for smooth motions up
     to O((k ds)^3) (held-out error below 1 %; the second-order rule gives about 2 %).
 
@@ -264,7 +263,7 @@ def frequency_response(a, b, c, d, k):
     return np.array([c @ np.linalg.solve(1j * kk * eye - a, b) + d for kk in k])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AeroROM:
     """Identified aerodynamic ROM of one flap / Mach number.
 
