@@ -105,6 +105,8 @@ def read_loop(path: str, progress: Optional[Callable[[int], None]] = None, fast:
         if bag.report.truncated:
             raise InputError(f"{path}: no {MEASUREMENT_TOPIC} or {STATE_TOPIC} message is intact; "
                              f"{bag.report.warning()}")
+        if bag.report.messages_read == 0:
+            raise InputError(f"{path}: bag holds no messages")
         topics = ", ".join(sorted({c.topic for c in bag.channels.values()})) or "none"
         raise InputError(f"{path}: no {MEASUREMENT_TOPIC} or {STATE_TOPIC} messages, not a flutter-loop bag "
                          f"(topics: {topics})")
