@@ -90,3 +90,10 @@ def test_topics_in_other_encodings_are_left_out_unless_asked_for(tmp_path):
     assert clock["clock.sec"].tolist() == [5] and clock["clock.nanosec"].tolist() == [1]
     with pytest.raises(InputError, match="/json is not CDR"):
         export_bag(path, str(tmp_path / "out"), "csv", topics=["/json"])
+
+
+def test_cli_exports_several_bags_into_one_directory_each(written, tmp_path, capsys):
+    _, paths = written
+    assert main(["bag", "export", paths["rosbag2"], paths["mcap_ros2"], "-o", str(tmp_path), "--topic", "/clock"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag", "bag.mcap"]
+    assert (tmp_path / "bag" / "clock.csv").is_file() and (tmp_path / "bag.mcap" / "clock.csv").is_file()

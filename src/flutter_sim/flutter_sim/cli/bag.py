@@ -23,8 +23,8 @@ from flutter_sim.errors import InputError
 HELP = "inspect recorded bags: info, metrics, plot, export, compare"
 
 
-def _bag_arguments(parser, many=True):
-    parser.add_argument("bags", metavar="BAG", nargs="+" if many else None,
+def _bag_arguments(parser):
+    parser.add_argument("bags", metavar="BAG", nargs="+",
                         help="bag directory (metadata.yaml + .mcap) or .mcap file")
     parser.add_argument("--decoder", choices=("fast", "mcap_ros2"), default="fast",
                         help="payload decoding: struct fast path from the bag's schema (default) "
@@ -47,8 +47,9 @@ def add_arguments(parser):
     plot.add_argument("--label", action="append", help="legend entry per bag (repeat), default the bag names")
     plot.add_argument("--title", help="figure title")
     export = sub.add_parser("export", help="CSV or NumPy .npz per topic, one column per field")
-    _bag_arguments(export, many=False)
-    export.add_argument("-o", "--output", required=True, help="output directory")
+    _bag_arguments(export)
+    export.add_argument("-o", "--output", required=True,
+                        help="output directory (with several bags, one sub-directory per bag)")
     export.add_argument("--format", choices=EXPORT_FORMATS, default="csv", help="file format (default csv)")
     export.add_argument("--topic", action="append", help="topic to export (repeat), default all")
     compare = sub.add_parser("compare", help="two or more bags side by side: metrics table, overlay plot")
@@ -90,10 +91,13 @@ def run(args) -> int:
     fast = args.decoder == "fast"
     command = args.bag_command
     if command == "export":
-        with _Progress(args.bags) as progress:
-            written = export_bag(args.bags, args.output, args.format, args.topic, progress=progress, fast=fast)
-        for topic, path in written.items():
-            print(f"{topic} -> {path}")
+        for path in args.bags:
+            # Several bags: one sub-directory each, named after the bag.
+            output = args.output if len(args.bags) == 1 else os.path.join(args.output, Bag(path).name)
+            with _Progress(path) as progress:
+                written = export_bag(path, output, args.format, args.topic, progress=progress, fast=fast)
+            for topic, file_path in written.items():
+                print(f"{topic} -> {file_path}")
         return 0
     if command == "info":
         results = []
