@@ -12,7 +12,7 @@ from .cli.analyze import analyze, format_table, lowest_speed
 from .flaps import FLAP_KINDS, plot_flap_shapes
 from .flutter import flutter_boundary_over_mach, plot_flutter_boundary, plot_root_locus
 from .pk import pk_flutter
-from .rom import OUTPUT_NAMES, get_rom
+from .rom import OUTPUT_NAMES, TrainingSettings, get_rom
 from .structure import preset
 
 # The paper's open-loop number that the text states (its own, unknown, structural parameters).
@@ -222,6 +222,17 @@ def write_open_loop_report(out_dir, params=None, flap_kinds=FLAP_KINDS, table_ma
                   "and a p-k solution with the Prandtl-Glauert factor on the exact Theodorsen loads (the "
                   f"solver's own compressibility approximation) differ by at most {100 * max(deviations):.3f} % "
                   "(`fig10_flutter_boundary.csv`).", ""]
+    locus = loci_by_mach[last][plain]
+    k_max = max(TrainingSettings().validation_k)
+    # A branch at frequency omega/omega_alpha is at k = omega / (v* sqrt(mu)): inside the validated
+    # band only above v* = omega / (k_max sqrt(mu)).
+    entry = np.abs(locus.eigenvalues.imag) / (k_max * np.sqrt(params.mu))
+    inside = [f"{name} above v* = {np.min(entry[:, j]):.2f}" for j, name in enumerate(locus.mode_names)]
+    lines += [
+        f"Validity of the loci: the ROMs are validated for reduced frequencies k <= {k_max:g}. A branch "
+        "of frequency omega/omega_alpha is at k = omega / (omega_alpha v* sqrt(mu)), so on the plain-flap "
+        f"locus at Mach {last:g} the branches are inside the band only for " + ", ".join(inside)
+        + "; below, the loci extrapolate the ROM. The flutter points (k_f in the table) are inside.", ""]
     lines += [
         "## Figures",
         "",
