@@ -38,7 +38,7 @@ def test_design_json_reports_closed_loop_above_open_loop_for_every_flap(design_a
 def test_design_writes_figures(design_all):
     _, _, plots = design_all
     names = sorted(p.name for p in plots.iterdir())
-    assert "root_locus_plain.png" in names and "perturbation_morph4.png" in names
+    assert "root_locus_plain.png" in names and "perturbation_closed_morph4.png" in names and "perturbation_open_plain.png" in names
     assert (plots / "root_locus_plain.png").read_bytes()[:4] == b"\x89PNG"
 
 

@@ -4,7 +4,7 @@ import pytest
 
 from flutter_sim import flaps, structure
 from flutter_sim.flutter import find_flutter
-from flutter_controller import closed_loop
+from flutter_controller import closed_loop, lqg
 from test_plant import QuasiSteadyModel
 
 
@@ -29,7 +29,7 @@ def test_stability_limit_of_the_open_loop_is_find_flutter(synthetic):
 
 def check_limit(model, result):
     """The fixed-design loop is stable at v*_d and just below its limit, unstable just above."""
-    design = closed_loop.design_at(model, result.design_speed)
+    design = lqg.design_for_model(model, result.design_speed)
     assert spectral_abscissa(design.closed_loop_matrix()) < 0
     v_fc = result.fixed.speed
     assert spectral_abscissa(closed_loop.fixed_closed_loop_matrix(model, design, 0.999 * v_fc)) < 0
@@ -54,7 +54,7 @@ def test_synthetic_closed_loop_flutter(synthetic):
 def test_scheduled_loop_has_the_regulator_and_filter_poles(synthetic):
     model, open_loop, _ = synthetic
     v = 1.3 * open_loop.flutter_speed
-    design = closed_loop.design_at(model, v)
+    design = lqg.design_for_model(model, v)
     A, B = model.state_matrices(v)
     expected = np.concatenate([np.linalg.eigvals(A - B.reshape(-1, 1) @ design.lqr_gain),
                                np.linalg.eigvals(A - design.kalman_gain @ model.measurement_matrix())])

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.signal
 
 from flutter_sim.errors import InputError
+from flutter_sim.plant import MEASURED_OUTPUTS
 
 from . import lqg
 from .interface import Controller, ControllerContext
@@ -51,6 +52,8 @@ class LQGController(Controller):
         Design at this v* (not with ``design_speed_ratio``).
     process_noise_intensity, measurement_noise_intensity : float
         Kalman-filter W and V (see `lqg.design_lqg`).
+    outputs : sequence of str
+        Which of the measured [plunge, pitch, flap] the compensator uses (default all three).
     """
 
     name = "lqg"
@@ -58,7 +61,8 @@ class LQGController(Controller):
     def __init__(self, context, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFAULT_CONTROL_WEIGHT,
                  design_speed_ratio=None, design_speed=None,
                  process_noise_intensity=lqg.DEFAULT_PROCESS_NOISE_INTENSITY,
-                 measurement_noise_intensity=lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY):
+                 measurement_noise_intensity=lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY,
+                 outputs=MEASURED_OUTPUTS):
         if design_speed_ratio is not None and design_speed is not None:
             raise InputError("lqg: give design_speed_ratio or design_speed, not both")
         if design_speed_ratio is not None:
@@ -66,17 +70,22 @@ class LQGController(Controller):
         self.design_speed = context.v_star if design_speed is None else float(design_speed)
         if not self.design_speed > 0:
             raise InputError(f"lqg: design speed must be positive, got {self.design_speed}")
-        A, B = context.model.state_matrices(self.design_speed)
-        C = context.model.measurement_matrix()
-        self.design = lqg.design_lqg(A, B, C, q, r, process_noise_intensity,
-                                     measurement_noise_intensity)
+        outputs = (outputs,) if isinstance(outputs, str) else tuple(outputs)
+        unknown = [o for o in outputs if o not in MEASURED_OUTPUTS]
+        if unknown or not outputs:
+            raise InputError(f"lqg: outputs must be a non-empty subset of {', '.join(MEASURED_OUTPUTS)}, "
+                             f"got {list(outputs)}")
+        self._selection = np.array([MEASURED_OUTPUTS.index(o) for o in outputs])
+        self.design = lqg.design_for_model(context.model, self.design_speed, q, r, outputs,
+                                           process_noise_intensity=process_noise_intensity,
+                                           measurement_noise_intensity=measurement_noise_intensity)
         self.compensator = lqg.DiscreteCompensator(self.design, context.dt_tau)
 
     def reset(self):
         self.compensator.reset()
 
     def on_measurement(self, step, y):
-        return self.compensator.update(y)
+        return self.compensator.update(np.asarray(y)[self._selection])
 
 
 class PitchRateController(Controller):

@@ -56,21 +56,17 @@ class StabilityLimit:
                 "eigenvalue": None if self.eigenvalue is None else [self.eigenvalue.real, self.eigenvalue.imag]}
 
 
-def design_at(model, v_star, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFAULT_CONTROL_WEIGHT, **noise):
-    """`lqg.LQGDesign` for the model at v* (outputs h/b, alpha, beta); ``noise``: W, V options."""
-    A, B = model.state_matrices(v_star)
-    return lqg.design_lqg(A, B, model.measurement_matrix(), q, r, **noise)
-
-
 def fixed_closed_loop_matrix(model, design, v_star):
-    """Closed-loop state matrix at v* with a compensator designed elsewhere, state [x; x_hat]."""
-    return design.closed_loop_matrix(*model.state_matrices(v_star))
+    """Closed-loop state matrix of the full model at v* with a compensator designed elsewhere
+    (`lqg.design_for_model`), state [x; x_hat]."""
+    A, B = model.state_matrices(v_star)
+    return design.closed_loop_matrix(A, B, model.measurement_matrix(design.outputs))
 
 
 def scheduled_closed_loop_matrix(model, v_star, q=lqg.DEFAULT_STATE_WEIGHT,
                                  r=lqg.DEFAULT_CONTROL_WEIGHT, **noise):
-    """Closed-loop state matrix at v* with the compensator designed at v* itself."""
-    return design_at(model, v_star, q, r, **noise).closed_loop_matrix()
+    """Closed-loop state matrix of the full model at v* with the compensator designed at v*."""
+    return fixed_closed_loop_matrix(model, lqg.design_for_model(model, v_star, q, r, **noise), v_star)
 
 
 def _unstable_root(matrix):
@@ -93,7 +89,7 @@ def stability_limit(state_matrix, v_start, v_max, n_plant, n_grid=40, rtol=1e-6,
     Parameters
     ----------
     state_matrix : callable
-        v* -> (N, N) closed-loop matrix, stable at ``v_start``.
+        v* -> (N, N) closed-loop matrix, stable at ``v_start``, plant states first.
     v_start, v_max : float
         Scan range (v*).
     n_plant : int
@@ -202,8 +198,8 @@ def closed_loop_flutter(model, open_loop, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFA
     v_design = design_speed_ratio * v_f
     if not v_low < v_design < v_high:
         raise ValueError(f"design speed ratio {design_speed_ratio} outside the scan {speed_range_ratios}")
-    design = design_at(model, v_design, q, r, **noise)
-    n_plant = design.A.shape[0]
+    design = lqg.design_for_model(model, v_design, q, r, **noise)
+    n_plant = model.n_states
 
     def fixed_matrix(v):
         return fixed_closed_loop_matrix(model, design, v)

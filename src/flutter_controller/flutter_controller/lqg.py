@@ -18,22 +18,130 @@ offline simulation and the ROS controller node both execute.
 
 Riccati equations are solved by python-control (``control.lqr``, ``control.lqe``,
 ``control.dlqr``) and scipy (``scipy.linalg.solve_discrete_are``).
+
+Plant for control (`control_model`): the identified ARMA ROM's realization (Eq. 10-12, then
+inverse Tustin) is non-minimal and very badly scaled (ARMA coefficients up to ~1e5 that cancel;
+in karpel1981 the Riccati solution of Q = 10 E on those states has norm ~1e17, relative
+residual 1e-2..1e-1, and scipy fails at some speeds). Q = q E depends on the realization of
+the aerodynamic states anyway, so the design uses the minimal balanced realization of the same
+ROM (discrete square-root balancing from Krylov factors, states with Hankel singular values
+below 1e-10 of the largest dropped): same transfer function (to ~1e-5), same flutter speed,
+well-conditioned Riccati equations. Q = q E and W = w E act on [x_s; balanced x_a]. The truth
+plant (`flutter_sim.plant`) keeps the full model; closed loops are always evaluated with it.
 """
+import dataclasses
 from dataclasses import dataclass
+import functools
 
 import control
 import numpy as np
 import scipy.linalg
 
+from flutter_sim.aeroelastic import AeroelasticModel
 from flutter_sim.errors import InputError
-from flutter_sim.plant import process_noise_covariance
+from flutter_sim.plant import MEASURED_OUTPUTS, process_noise_covariance
+from flutter_sim.rom import bilinear_to_continuous
 
 DEFAULT_STATE_WEIGHT = 10.0
 DEFAULT_CONTROL_WEIGHT = 1.0
-# The paper gives no noise intensities. These make the Kalman filter a few times faster than the
-# flutter mode without being noise-dominated; both are per unit tau.
+# The paper gives no noise intensities (per unit tau here). With these the fastest estimator
+# poles of karpel1981 sit near -80 per tau (dtau = 0.1 at 1 kHz); the closed-loop flutter speeds
+# change by < 0.5 % when V varies 100-fold.
 DEFAULT_PROCESS_NOISE_INTENSITY = 1.0
-DEFAULT_MEASUREMENT_NOISE_INTENSITY = 1e-4
+DEFAULT_MEASUREMENT_NOISE_INTENSITY = 1e-2
+
+
+# Balancing: drop states below this fraction of the largest Hankel singular value, and sum
+# the Krylov factors until the slowest mode has decayed by DECAY.
+HANKEL_RTOL = 1e-10
+KRYLOV_DECAY = 1e-12
+
+
+def minimal_balanced_realization(a, b, c, d, rtol=HANKEL_RTOL, decay=KRYLOV_DECAY):
+    """Minimal balanced realization of a stable discrete system (square-root method).
+
+    The gramian factors come from QR of the Krylov sequences [b, a b, a^2 b, ...] and
+    [c; c a; ...] (never forming the gramians, whose squares lose the small directions).
+
+    Parameters
+    ----------
+    a, b, c, d : arrays (n, n), (n, m), (p, n), (p, m)
+        Discrete system, spectral radius < 1.
+    rtol : float
+        Keep states whose Hankel singular value exceeds rtol times the largest.
+    decay : float
+        Krylov length N from rho(a)^N = decay.
+
+    Returns
+    -------
+    a_r, b_r, c_r, d : arrays
+        Balanced realization of order r.
+    hankel_singular_values : (n,) array
+        All of them (descending).
+    """
+    radius = np.max(np.abs(np.linalg.eigvals(a)))
+    if not radius < 1.0:
+        raise ValueError(f"system not stable (spectral radius {radius:.6g})")
+    length = int(np.ceil(np.log(decay) / np.log(radius))) if radius > 0 else 1
+
+    def krylov(matrix, start):
+        blocks = [start]
+        for _ in range(length):
+            blocks.append(matrix @ blocks[-1])
+        return np.linalg.qr(np.hstack(blocks).T, mode="r")
+
+    factor_c, factor_o = krylov(a, b), krylov(a.T, c.T)  # W_c = R_c' R_c, W_o = R_o' R_o
+    U, hsv, Vt = np.linalg.svd(factor_o @ factor_c.T)
+    r = int(np.sum(hsv > rtol * hsv[0]))
+    scale = 1.0 / np.sqrt(hsv[:r])
+    T = factor_c.T @ Vt[:r].T * scale
+    T_inv = (U[:, :r] * scale).T @ factor_o
+    return T_inv @ a @ T, T_inv @ b, c @ T, d, hsv
+
+
+class BalancedROM:
+    """An aerodynamic ROM in its minimal balanced realization (the same transfer function).
+
+    Parameters
+    ----------
+    rom : flutter_sim.rom.AeroROM
+        Provides ``discrete()`` (Eq. 10-12) and ``ds``.
+
+    Attributes
+    ----------
+    n_states : int
+    hankel_singular_values : ndarray
+        Of the original realization (descending); the first ``n_states`` are kept.
+    """
+
+    def __init__(self, rom):
+        a, b, c, d, self.hankel_singular_values = minimal_balanced_realization(*rom.discrete())
+        self.n_states = a.shape[0]
+        self.ds = rom.ds
+        self._continuous = bilinear_to_continuous(a, b, c, d, rom.ds)
+
+    def continuous(self):
+        """(A, B, C, D) in aerodynamic time s."""
+        return self._continuous
+
+    def structural_time(self, v_star, mu):
+        """(A_a, B_a, C_a, D_a) in tau: A and B scaled by v* sqrt(mu), as `AeroROM`."""
+        a, b, c, d = self._continuous
+        factor = v_star * np.sqrt(mu)
+        return factor * a, factor * b, c, d
+
+
+@functools.lru_cache(maxsize=32)
+def control_model(model):
+    """The model the LQG is designed on: the same section with the ROM in minimal balanced form.
+
+    Models without an identified ROM (``model.rom``, e.g. small analytic test models) are
+    returned unchanged.
+    """
+    rom = getattr(model, "rom", None)
+    if rom is None or not hasattr(rom, "discrete"):
+        return model
+    return AeroelasticModel(model.params, BalancedROM(rom))
 
 
 def _intensity_matrix(value, size, name):
@@ -200,6 +308,8 @@ class LQGDesign:
         q, r.
     process_noise_intensity : (n, n) array
     measurement_noise_intensity : (m, m) array
+    outputs : tuple of str or None
+        Names of the measured outputs, when designed for a model.
     """
 
     A: np.ndarray
@@ -211,6 +321,7 @@ class LQGDesign:
     control_weight: float
     process_noise_intensity: np.ndarray
     measurement_noise_intensity: np.ndarray
+    outputs: object = None
 
     def compensator_matrices(self):
         """(A_c, B_c, C_c) of Eq. 21-22: x_hat' = A_c x_hat + B_c Y, beta_c = C_c x_hat."""
@@ -222,19 +333,21 @@ class LQGDesign:
         A_c, B_c, C_c = self.compensator_matrices()
         return control.ss(A_c, B_c, C_c, np.zeros((1, self.C.shape[0])))
 
-    def closed_loop_matrix(self, A=None, B=None):
-        """State matrix of plant (A, B, C) with this compensator, state [x; x_hat].
+    def closed_loop_matrix(self, A=None, B=None, C=None):
+        """State matrix of a plant (A, B, C) with this compensator, state [x; x_hat].
 
         Parameters
         ----------
-        A, B : arrays, optional
-            The plant the compensator is applied to; defaults to the design plant. Passing the
-            plant at another speed gives the fixed-design closed loop there.
+        A, B, C : arrays, optional
+            The plant the compensator is applied to (it may have another realization and
+            order than the design plant, with the same outputs); default the design plant.
+            The plant at another speed gives the fixed-design closed loop there.
         """
         A = self.A if A is None else np.asarray(A, dtype=float)
         B = self.B if B is None else np.asarray(B, dtype=float).reshape(-1, 1)
+        C = self.C if C is None else np.atleast_2d(np.asarray(C, dtype=float))
         A_c, B_c, C_c = self.compensator_matrices()
-        return np.block([[A, B @ C_c], [B_c @ self.C, A_c]])
+        return np.block([[A, B @ C_c], [B_c @ C, A_c]])
 
 
 def design_lqg(A, B, C, state_weight=DEFAULT_STATE_WEIGHT, control_weight=DEFAULT_CONTROL_WEIGHT,
@@ -265,6 +378,32 @@ def design_lqg(A, B, C, state_weight=DEFAULT_STATE_WEIGHT, control_weight=DEFAUL
     K, _ = lqr_gain(A, B, state_weight, control_weight)
     L, _ = kalman_filter_gain(A, C, W, V)
     return LQGDesign(A, B, C, K, L, float(state_weight), float(control_weight), W, V)
+
+
+def design_for_model(model, v_star, q=DEFAULT_STATE_WEIGHT, r=DEFAULT_CONTROL_WEIGHT,
+                     outputs=MEASURED_OUTPUTS, **noise):
+    """LQG design for the coupled model at v*, on its `control_model`.
+
+    Parameters
+    ----------
+    model : AeroelasticModel
+    v_star : float
+    q, r : float
+        Q = q E, R = r.
+    outputs : sequence of str
+        Measured outputs (``model.measurement_matrix`` names; default h/b, alpha, beta).
+    **noise
+        ``process_noise_intensity``, ``measurement_noise_intensity``.
+
+    Returns
+    -------
+    LQGDesign
+        Its state is [x_s; balanced x_a]; structural states first, like the model's.
+    """
+    design_model = control_model(model)
+    A, B = design_model.state_matrices(v_star)
+    design = design_lqg(A, B, design_model.measurement_matrix(tuple(outputs)), q, r, **noise)
+    return dataclasses.replace(design, outputs=tuple(outputs))
 
 
 class DiscreteCompensator:
@@ -332,15 +471,17 @@ class DiscreteCompensator:
         """The recursion as a discrete ``control.StateSpace`` (input y, output beta_c, dt)."""
         return control.ss(self._A, self._B, self._C[None, :], self._D[None, :], self.dt)
 
-    def closed_loop_matrix(self, Ad=None, Bd=None):
-        """Discrete closed-loop state matrix with the ZOH plant, state [x_k; xp_k].
+    def closed_loop_matrix(self, Ad=None, Bd=None, C=None):
+        """Discrete closed-loop state matrix with a ZOH plant, state [x_k; xp_k].
 
         Parameters
         ----------
-        Ad, Bd : arrays, optional
-            The sampled plant; defaults to the design plant sampled at dt.
+        Ad, Bd, C : arrays, optional
+            The sampled plant (any realization with the design's outputs); default the design
+            plant sampled at dt.
         """
         Ad = self.Ad if Ad is None else Ad
         Bd = self.Bd if Bd is None else np.asarray(Bd).reshape(-1, 1)
+        C = self.C if C is None else np.atleast_2d(C)
         C_k, D_k = self._C[None, :], self._D[None, :]
-        return np.block([[Ad + Bd @ D_k @ self.C, Bd @ C_k], [self._B @ self.C, self._A]])
+        return np.block([[Ad + Bd @ D_k @ C, Bd @ C_k], [self._B @ C, self._A]])

@@ -140,15 +140,15 @@ def plot_responses(results, path, title="", labels=None):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(4, 1, figsize=(7.5, 8.5), sharex=True)
-    labels = ("h / b", "alpha [deg]", "beta [deg]", "beta_c [deg]")
+    axis_labels = ("h / b", "alpha [deg]", "beta [deg]", "beta_c [deg]")
     labels = [r.controller for r in results] if labels is None else labels
     for result, label in zip(results, labels):
         series = (result.plunge, np.degrees(result.pitch), np.degrees(result.flap),
                   np.degrees(result.applied_command))
         for ax, values in zip(axes, series):
             ax.plot(result.time_s, values, lw=1.0, label=label)
-    for ax, label in zip(axes, labels):
-        ax.set_ylabel(label)
+    for ax, axis_label in zip(axes, axis_labels):
+        ax.set_ylabel(axis_label)
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)

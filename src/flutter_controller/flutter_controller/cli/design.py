@@ -44,7 +44,7 @@ def add_arguments(parser):
                         help="speed of the pitch-rate perturbation run, ratio to the open-loop flutter speed (default 1.05)")
     parser.add_argument("--pitch-rate", type=float, default=5.0, metavar="DEG_S",
                         help="initial pitch-rate perturbation (default 5 deg/s)")
-    parser.add_argument("--duration", type=float, default=1.0, metavar="S", help="perturbation run length (default 1 s)")
+    parser.add_argument("--duration", type=float, default=3.0, metavar="S", help="perturbation run length (default 3 s)")
     parser.add_argument("--json", action="store_true", help="machine-readable output")
     parser.add_argument("--plot", metavar="DIR", help="write root-locus and response figures (PNG) to DIR")
 
@@ -66,7 +66,8 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
     design_speed_ratio, perturbation_speed_ratio : float
         Ratios to the open-loop flutter speed.
     plot_dir : str, optional
-        Directory for ``root_locus_<flap>.png`` and ``perturbation_<flap>.png``.
+        Directory for ``root_locus_<flap>.png``, ``perturbation_open_<flap>.png`` (paper Fig. 15)
+        and ``perturbation_closed_<flap>.png`` (Fig. 16).
 
     Returns
     -------
@@ -86,7 +87,7 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
         {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio}, scenario))
     open_metrics, closed_metrics = open_run.metrics(), closed_run.metrics()
     fixed_metrics = fixed_run.metrics()
-    design = closed_loop.design_at(model, result.design_speed, q, r)
+    design = lqg.design_for_model(model, result.design_speed, q, r)
     compensator_poles = np.linalg.eigvals(design.compensator_matrices()[0])
     if plot_dir is not None:
         v_grid = open_loop.flutter_speed * np.linspace(low, min(high, 2.0), 60)
@@ -94,11 +95,14 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
             model, design, v_grid, os.path.join(plot_dir, f"root_locus_{base.flap}.png"),
             title=f"{base.flap} flap, Mach {base.mach:g}: open loop vs fixed LQG (q={q:g}, r={r:g})",
             result=result)
-        plot_responses([open_run, closed_run, fixed_run], os.path.join(plot_dir, f"perturbation_{base.flap}.png"),
-                       labels=["open loop", "lqg designed at this speed",
+        title = (f"{base.flap} flap, v* = {open_run.v_star:.4f} ({perturbation_speed_ratio:g} v*_f), "
+                 f"pitch rate {base.pitch_rate_deg_s:g} deg/s")
+        plot_responses([open_run], os.path.join(plot_dir, f"perturbation_open_{base.flap}.png"),
+                       title=title + ", open loop", labels=["open loop"])
+        plot_responses([closed_run, fixed_run], os.path.join(plot_dir, f"perturbation_closed_{base.flap}.png"),
+                       labels=["lqg designed at this speed",
                                f"lqg fixed, designed at v* = {result.design_speed:.4f}"],
-                       title=f"{base.flap} flap, v* = {open_run.v_star:.4f} "
-                             f"({perturbation_speed_ratio:g} v*_f), pitch rate {base.pitch_rate_deg_s:g} deg/s")
+                       title=title + ", closed loop")
     return {
         "flap": base.flap,
         "open_loop_flutter_speed": open_loop.flutter_speed,
