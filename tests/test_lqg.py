@@ -175,3 +175,93 @@ def test_bad_weights_and_intensities_raise_input_error():
         lqg.design_lqg(A, B, C, measurement_noise_intensity=np.ones(4))
     with pytest.raises(InputError, match="semi-definite"):
         lqg.design_lqg(A, B, C, process_noise_intensity=-1.0)
+
+
+def test_minimal_balanced_realization_drops_hidden_states_and_keeps_the_transfer_function():
+    rng = np.random.default_rng(5)
+    a = np.diag([0.9, 0.5, -0.3, 0.7])
+    b = rng.normal(size=(4, 2))
+    c = rng.normal(size=(2, 4))
+    b[3] = 0.0  # state 3 is uncontrollable
+    d = rng.normal(size=(2, 2))
+    a_r, b_r, c_r, d_r, hsv = lqg.minimal_balanced_realization(a, b, c, d)
+    assert a_r.shape == (3, 3) and hsv[3] < 1e-10 * hsv[0]
+    for w in np.linspace(0.0, np.pi, 7):
+        z = np.exp(1j * w)
+        full = c @ np.linalg.solve(z * np.eye(4) - a, b) + d
+        reduced = c_r @ np.linalg.solve(z * np.eye(3) - a_r, b_r) + d_r
+        np.testing.assert_allclose(reduced, full, rtol=1e-9, atol=1e-12)
+    # Balanced: both gramians equal diag(hsv), computed independently by scipy.
+    Wc = scipy.linalg.solve_discrete_lyapunov(a_r, b_r @ b_r.T)
+    Wo = scipy.linalg.solve_discrete_lyapunov(a_r.T, c_r.T @ c_r)
+    np.testing.assert_allclose(Wc, np.diag(hsv[:3]), atol=1e-9 * hsv[0])
+    np.testing.assert_allclose(Wo, np.diag(hsv[:3]), atol=1e-9 * hsv[0])
+
+
+@pytest.fixture(scope="module")
+def karpel_plain():
+    from flutter_sim.scenario import Scenario, open_loop_flutter, scenario_model
+    scenario = Scenario(flap="plain")
+    return scenario_model(scenario), open_loop_flutter(scenario)
+
+
+def test_control_model_has_the_rom_transfer_function_and_flutter_speed(karpel_plain):
+    from flutter_sim.flutter import find_flutter
+    from flutter_sim.rom import frequency_response
+    model, open_loop = karpel_plain
+    design_model = lqg.control_model(model)
+    assert design_model.n_states < model.n_states
+    k = np.linspace(0.0, 1.0, 21)  # the ROM's validation band
+    full = frequency_response(*model.rom.continuous(), k)
+    balanced = frequency_response(*design_model.rom.continuous(), k)
+    assert np.abs(balanced - full).max() < 1e-4 * np.abs(full).max()
+    reduced = find_flutter(design_model.state_matrix, 0.05, 2.0, mu=model.params.mu)
+    assert reduced.flutter_speed == pytest.approx(open_loop.flutter_speed, rel=1e-4)
+
+
+def test_karpel_design_riccati_residuals_and_stability(karpel_plain):
+    model, open_loop = karpel_plain
+    design = lqg.design_for_model(model, open_loop.flutter_speed)
+    A, B, C = design.A, design.B, design.C
+    n = A.shape[0]
+    K, P = lqg.lqr_gain(A, B)
+    residual = A.T @ P + P @ A - P @ B @ B.T @ P + 10.0 * np.eye(n)
+    assert np.linalg.norm(residual) < 1e-8 * np.linalg.norm(P)
+    W, V = lqg.DEFAULT_PROCESS_NOISE_INTENSITY * np.eye(n), lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY * np.eye(3)
+    P_kf = scipy.linalg.solve_continuous_are(A.T, C.T, W, V)
+    np.testing.assert_allclose(design.kalman_gain, P_kf @ C.T @ np.linalg.inv(V), rtol=1e-6,
+                               atol=1e-8 * np.abs(design.kalman_gain).max())
+    # The design speed is the open-loop flutter speed: marginal open loop, stable closed loop
+    # with the full (unreduced) model as plant.
+    A_full, B_full = model.state_matrices(open_loop.flutter_speed)
+    closed = design.closed_loop_matrix(A_full, B_full, model.measurement_matrix())
+    assert np.max(np.linalg.eigvals(closed).real) < -1e-3
+    assert np.max(np.linalg.eigvals(A_full).real) > -1e-5
+
+
+def test_karpel_sampled_compensator_poles_against_the_continuous_design(karpel_plain):
+    # 1 kHz is dtau = 0.1. The sampled-data optimum is not the continuous one, so the discrete
+    # closed-loop poles differ from exp(lambda dtau); the difference falls off faster than
+    # dtau^1.5 as dtau halves, and at 1 kHz the least-damped (flutter-mode) pole agrees within
+    # 1e-3 per unit tau.
+    from scipy.optimize import linear_sum_assignment
+    from flutter_sim.plant import zoh_discretize
+    model, open_loop = karpel_plain
+    v = 1.05 * open_loop.flutter_speed
+    design = lqg.design_for_model(model, v)
+    A, B = model.state_matrices(v)
+    C = model.measurement_matrix()
+    continuous = np.linalg.eigvals(design.closed_loop_matrix(A, B, C))
+    errors = []
+    for dt in (0.1, 0.05, 0.025):
+        compensator = lqg.DiscreteCompensator(design, dt)
+        discrete = np.linalg.eigvals(compensator.closed_loop_matrix(*zoh_discretize(A, B, dt), C))
+        cost = np.abs(discrete[:, None] - np.exp(continuous * dt)[None, :])
+        rows, cols = linear_sum_assignment(cost)
+        errors.append(cost[rows, cols].max())
+        if dt == 0.1:
+            least_damped = continuous[np.argmax(continuous.real)]
+            rate = np.log(discrete.astype(complex)) / dt
+            nearest = rate[np.argmin(np.abs(rate - least_damped))]
+            assert abs(nearest - least_damped) < 1e-3
+    assert errors[0] / errors[1] > 2 ** 1.5 and errors[1] / errors[2] > 2 ** 1.5, errors
