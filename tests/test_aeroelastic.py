@@ -110,6 +110,7 @@ def _random_sections(seed, geometry=None, count=3):
 def test_rom_and_pk_agree_on_random_sections(seed, geometry):
     for section, reference in _random_sections(seed, geometry, count=3 if geometry else 2):
         model = build_model(section, "plain")
+        assert np.all(model.rom.validation_nrmse < 0.01), (section, model.rom.validation_nrmse)
         result = find_flutter(model.state_matrix, 0.02, 2.0, mu=section.mu)
         assert result is not None, section
         assert result.flutter_speed == pytest.approx(reference.flutter_speed, rel=0.01), section
