@@ -9,7 +9,12 @@ and the p-k method (:mod:`flutter_sim.pk`), which supplies its own branch update
 
 Limitations: a mode that goes unstable and stable again between two grid speeds is missed;
 only oscillatory structural branches are followed (a static divergence shows up only if a
-tracked branch reaches the real axis and crosses zero).
+tracked branch reaches the real axis and crosses zero). The bisection brackets v*_f to
+``rtol``; how well the eigenvalues themselves are resolved depends on the conditioning of the
+state matrix (for the ROM-based model of Eq. 13 a change of state coordinates moves v*_f by
+about 1e-5 relative). Mode names come from the start of each branch; where two branches veer
+past each other close to an exceptional point, which of them goes unstable can depend on small
+model differences.
 """
 from dataclasses import asdict, dataclass
 from typing import Callable, Optional
