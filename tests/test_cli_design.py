@@ -72,3 +72,23 @@ def test_bad_options_give_one_line_and_exit_2(argv, message, capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_report_section_verdicts_follow_the_numbers(design_all):
+    import copy
+    from flutter_controller.cli.report import closed_loop_section
+    _, summary, _ = design_all
+    results = summary["flaps"]
+    text = closed_loop_section(results, 10.0, 1.0, 1.0, 0.0)
+    for kind, res in results.items():
+        assert f"| {kind} | {res['open_loop_flutter_speed']:.4f} |" in text
+    point3 = next(line for line in text.splitlines() if line.startswith("3."))
+    assert point3.endswith("Holds.")
+    # The verdicts are computed: a growing closed loop or a slower morphing flap flips them.
+    changed = copy.deepcopy(results)
+    changed["morph2"]["perturbation"]["open_loop_growth_rate"] = -1.0
+    changed["morph3"]["perturbation"]["max_flap_deg"] = 10.0
+    changed_text = closed_loop_section(changed, 10.0, 1.0, 1.0, 0.0)
+    lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("3.", "5.")}
+    assert lines["3."].endswith("Does not hold.")
+    assert "Morphing below plain does not hold" in lines["5."]

@@ -1,0 +1,180 @@
+"""``flutter report``: the open-loop report plus a closed-loop section, paper vs ours.
+
+The open-loop part is `flutter_sim.report.write_open_loop_report` (``open_loop.md`` and its
+figures); ``report.md`` is that text followed by the closed-loop section, which puts
+each claim of the paper's closed-loop results (Sec. 4.3, Fig. 14-16, conclusions 2-3) next to
+our number for the same quantity and says whether the claim holds in our model. The verdicts
+are computed from our results, never written in advance; the paper's structural parameters are
+not known (physics-notes), so absolute speeds are not comparable, trends and signs are.
+"""
+import os
+
+from tqdm import tqdm
+
+from flutter_sim import flaps
+from flutter_sim.errors import InputError
+from flutter_sim.report import write_open_loop_report
+from flutter_sim.scenario import Scenario, scenario_parameters
+
+from .. import closed_loop, lqg
+from .design import add_scenario_source_arguments, design_flap
+
+HELP = "write the report (open loop, then closed loop: the paper's claims next to ours)"
+
+# The paper's numbers (physics-notes: plain flap, Ma 0.5, its own structure).
+PAPER = {
+    "open_loop_plain": 0.5942,
+    "closed_loop": {"plain": 0.7206, "morph2": 0.7305, "morph3": 0.7328, "morph4": 0.7362},
+    "increase_plain_percent": 21.2,
+    "settling_s": 0.1,
+    "max_flap_deg": {"plain": 2.8, "morph2": 1.7},
+}
+
+
+def add_arguments(parser):
+    add_scenario_source_arguments(parser)
+    parser.add_argument("--output", "-o", default="report", metavar="DIR",
+                        help="report directory (default ./report)")
+    parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT, help="state weight (default 10)")
+    parser.add_argument("--r", type=float, default=lqg.DEFAULT_CONTROL_WEIGHT, help="control weight (default 1)")
+    parser.add_argument("--design-speed-ratio", type=float, default=closed_loop.DEFAULT_DESIGN_SPEED_RATIO,
+                        help="fixed LQG design speed / open-loop flutter speed (default 1.0)")
+
+
+def _holds(condition):
+    return "holds" if condition else "does not hold"
+
+
+def _speed(value, top):
+    return f"stable up to the scan top {top:.4f}" if value is None else f"{value:.4f}"
+
+
+def closed_loop_section(results, q, r, design_speed_ratio, mach):
+    """Markdown of the closed-loop comparison.
+
+    Parameters
+    ----------
+    results : dict
+        flap kind -> `design.design_flap` summary, for every flap kind.
+    q, r, design_speed_ratio, mach : float
+        The settings the results were computed with.
+
+    Returns
+    -------
+    str
+    """
+    plain = results["plain"]
+    kinds = [k for k in flaps.FLAP_KINDS if k in results]
+    lines = [
+        "## Closed loop: LQG flutter suppression, the paper's claims next to ours",
+        "",
+        f"LQG with Q = {q:g} E, R = {r:g} (the paper's weights), measurements h/b, alpha, beta; "
+        f"Mach {mach:g}. *Fixed*: compensator designed once at {design_speed_ratio:g} x the "
+        "open-loop flutter speed and held; *scheduled*: redesigned at every speed (upper bound). "
+        "Perturbation runs: the sampled-data compensator at 1 kHz designed at the run's speed. "
+        "The paper's section has other structural parameters, so compare trends, not values.",
+        "",
+        "| flap | open-loop v*_f | fixed v*_fc (increase) | scheduled v*_fc | paper v*_fc | "
+        "max abs(beta) at 1.05 v*_f [deg] | settling [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for kind in kinds:
+        res = results[kind]
+        p = res["perturbation"]
+        fixed = ("none found" if res["closed_loop_flutter_speed_fixed"] is None else
+                 f"{res['closed_loop_flutter_speed_fixed']:.4f} (+{res['increase_percent_fixed']:.1f} %)")
+        settle = "not settled" if p["settling_time_s"] is None else f"{p['settling_time_s']:.3f}"
+        lines.append(
+            f"| {kind} | {res['open_loop_flutter_speed']:.4f} | {fixed} | "
+            f"{_speed(res['closed_loop_flutter_speed_scheduled'], res['scan_top_speed'])} | "
+            f"{PAPER['closed_loop'][kind]:.4f} | {p['max_flap_deg']:.2f} | {settle} |")
+    lines += ["", "Point by point:", ""]
+
+    increases = {k: results[k]["increase_percent_fixed"] for k in kinds}
+    all_raised = all(v is not None and v > 0 for v in increases.values())
+    lines.append(
+        f"1. *The LQG raises the flutter speed* (paper: plain {PAPER['open_loop_plain']} -> "
+        f"{PAPER['closed_loop']['plain']}, +{PAPER['increase_plain_percent']} %). Ours, fixed design: "
+        + ", ".join(f"{k} +{v:.1f} %" if v is not None else f"{k} none" for k, v in increases.items())
+        + f". {_holds(all_raised).capitalize()} in sign"
+        + ("" if plain["increase_percent_fixed"] is None else
+           f"; in size ours is {plain['increase_percent_fixed']:.1f} % for the plain flap vs the "
+           f"paper's {PAPER['increase_plain_percent']} % (a different section).")
+        + " The scheduled design stays stable "
+        + ("over the whole scan for every flap (as LQG theory predicts for a redesign at each speed)."
+           if all(results[k]["closed_loop_flutter_speed_scheduled"] is None for k in kinds) else
+           "only up to the speeds in the table."))
+    fixed_speeds = [results[k]["closed_loop_flutter_speed_fixed"] for k in kinds]
+    increasing = all(a is not None and b is not None and b >= a for a, b in zip(fixed_speeds, fixed_speeds[1:]))
+    morph_above = all(results[k]["closed_loop_flutter_speed_fixed"] is not None
+                      and plain["closed_loop_flutter_speed_fixed"] is not None
+                      and (results[k]["increase_percent_fixed"] > plain["increase_percent_fixed"])
+                      for k in kinds if k != "plain")
+    lines.append(
+        "2. *Morphing flaps gain more than the plain flap, and more with higher order* (paper: "
+        "0.7206 < 0.7305 < 0.7328 < 0.7362). Ours (fixed, increase over each flap's own open-loop "
+        f"speed): morphing above plain {_holds(morph_above)}; closed-loop speed non-decreasing with "
+        f"order {_holds(increasing)}.")
+    growth = {k: results[k]["perturbation"]["open_loop_growth_rate"] for k in kinds}
+    lines.append(
+        "3. *Above the open-loop flutter speed the open-loop response to a 5 deg/s pitch-rate "
+        "perturbation grows* (paper Fig. 15). Ours, pitch growth rate at 1.05 v*_f: "
+        + ", ".join(f"{k} {v:+.2f} 1/s" if v is not None else f"{k} n/a" for k, v in growth.items())
+        + f". {_holds(all(v is not None and v > 0 for v in growth.values())).capitalize()}.")
+    settling = {k: results[k]["perturbation"]["settling_time_s"] for k in kinds}
+    within = all(v is not None and v <= PAPER["settling_s"] for v in settling.values())
+    decays = all(v is not None for v in settling.values())
+    lines.append(
+        f"4. *The closed loop suppresses it within {PAPER['settling_s']} s* (paper Fig. 16). Ours, "
+        "5 % settling time: "
+        + ", ".join(f"{k} {v:.3f} s" if v is not None else f"{k} not settled" for k, v in settling.items())
+        + f". Decay {_holds(decays)}; within {PAPER['settling_s']} s {_holds(within)}.")
+    flap_deg = {k: results[k]["perturbation"]["max_flap_deg"] for k in kinds}
+    smaller = all(flap_deg[k] < flap_deg["plain"] for k in kinds if k != "plain")
+    lines.append(
+        f"5. *Morphing flaps need a smaller deflection* (paper: plain {PAPER['max_flap_deg']['plain']} deg, "
+        f"2nd-order morphing {PAPER['max_flap_deg']['morph2']} deg, 3rd/4th smaller still). Ours, max abs(beta): "
+        + ", ".join(f"{k} {v:.2f} deg" for k, v in flap_deg.items())
+        + f". Morphing below plain {_holds(smaller)}; "
+        f"ratio morph2/plain {flap_deg['morph2'] / flap_deg['plain']:.2f} (paper "
+        f"{PAPER['max_flap_deg']['morph2'] / PAPER['max_flap_deg']['plain']:.2f}).")
+    compensator = {k: results[k]["compensator_max_real_part"] for k in kinds}
+    lines.append(
+        "6. *The controller's own roots stay in the left half-plane* (paper Fig. 14). Ours, largest "
+        "real part of the fixed compensator's poles (eig(A - B K - L C) at the design speed): "
+        + ", ".join(f"{k} {v:.3g}" for k, v in compensator.items())
+        + f". {_holds(all(v < 0 for v in compensator.values())).capitalize()}.")
+    lower = {k: results[k]["fixed_unstable_below"] for k in kinds}
+    if any(v is not None for v in lower.values()):
+        lines.append(
+            "7. Not in the paper: the fixed design is not stable at every lower speed. Below these "
+            "v* its closed loop is unstable: "
+            + ", ".join(f"{k} {v:.4f} ({v / results[k]['open_loop_flutter_speed']:.2f} v*_f)"
+                        for k, v in lower.items() if v is not None)
+            + "; a real controller would schedule or be designed for robustness over its speed range.")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def run(args):
+    try:
+        os.makedirs(args.output, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--output: cannot create directory {args.output}: {exc.strerror}") from None
+    results = {}
+    for kind in tqdm(flaps.FLAP_KINDS, desc="closed loop", unit="flap", disable=None, leave=False):
+        scenario = Scenario.from_mapping({"preset": args.preset, "params_file": args.params, "flap": kind,
+                                          "mach": args.mach, "duration_s": 3.0}, source="options")
+        results[kind] = design_flap(scenario, args.q, args.r, args.design_speed_ratio, 1.05,
+                                    plot_dir=args.output)
+    base = Scenario.from_mapping({"preset": args.preset, "params_file": args.params}, source="options")
+    markdown, _ = write_open_loop_report(args.output, params=scenario_parameters(base))
+    section = closed_loop_section(results, args.q, args.r, args.design_speed_ratio, args.mach)
+    path = os.path.join(args.output, "report.md")
+    try:
+        with open(path, "w") as handle:
+            handle.write(markdown.rstrip("\n") + "\n\n" + section)
+    except OSError as exc:
+        raise InputError(f"cannot write the report {path}: {exc.strerror}") from None
+    print(path)
+    return 0
