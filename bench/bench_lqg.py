@@ -1,5 +1,6 @@
 """Timing of the LQG pieces on karpel1981 (plain flap), as ratios to baselines of the same run.
 
+- the balanced control model of the ROM (done once per model) vs one bare ``control.lqr`` call;
 - one design (LQR + Kalman + sampled-data compensator) vs one bare ``control.lqr`` call;
 - one closed-loop flutter computation (fixed + scheduled scans) vs one design;
 - one 1 s simulation at 1 kHz (plant + LQG, the full loop) vs a bare numpy loop of the same
@@ -18,7 +19,7 @@ sys.path[:0] = [os.path.join(ROOT, "src", "flutter_sim"), os.path.join(ROOT, "sr
 import control  # noqa: E402
 import numpy as np  # noqa: E402
 
-from flutter_sim.scenario import Scenario, open_loop_flutter, scenario_model  # noqa: E402
+from flutter_sim.scenario import Scenario, build_plant, open_loop_flutter, scenario_model  # noqa: E402
 from flutter_controller import closed_loop, lqg  # noqa: E402
 from flutter_controller.builtin import make_controller  # noqa: E402
 from flutter_controller.simulation import simulate  # noqa: E402
@@ -42,23 +43,27 @@ def main():
     model = scenario_model(scenario)
     flutter = open_loop_flutter(scenario)
     v = 1.05 * flutter.flutter_speed
-    A, B = model.state_matrices(v)
-    C = model.measurement_matrix()
+    A, B = lqg.control_model(model).state_matrices(v)
     n = A.shape[0]
     dt_tau = model.params.omega_alpha * scenario.dt_s
 
     t_lqr = best_time(lambda: control.lqr(A, B, 10 * np.eye(n), np.eye(1)), args.repeat)
-    t_design = best_time(lambda: lqg.DiscreteCompensator(lqg.design_lqg(A, B, C), dt_tau), args.repeat)
+    t_balance = best_time(lambda: lqg.BalancedROM(model.rom), args.repeat)
+    t_design = best_time(lambda: lqg.DiscreteCompensator(lqg.design_for_model(model, v), dt_tau), args.repeat)
     t_sweep = best_time(lambda: closed_loop.closed_loop_flutter(model, flutter), max(1, args.repeat // 3))
 
     controller = make_controller("lqg", scenario)
-    A_d, B_d = controller.compensator.Ad, controller.compensator.Bd.ravel()
+    plant = build_plant(scenario)
+    A_d, B_d = plant.A_d, plant.B_d
     compensator = controller.compensator.state_space()
     A_k, B_k = compensator.A, compensator.B
     C_k, D_k = compensator.C.ravel(), compensator.D.ravel()
 
+    n_plant, n_comp = model.n_states, A_k.shape[0]
+    C = model.measurement_matrix()
+
     def bare_loop():
-        x, xc = np.zeros(n), np.zeros(n)
+        x, xc = np.zeros(n_plant), np.zeros(n_comp)
         x[4] = 1e-3
         for _ in range(scenario.n_steps):
             y = C @ x
@@ -68,7 +73,8 @@ def main():
 
     t_bare = best_time(bare_loop, args.repeat)
     t_sim = best_time(lambda: simulate(scenario, controller), args.repeat)
-    print(f"model: {n} states; best of {args.repeat}")
+    print(f"model: {model.n_states} states, control model {n}; best of {args.repeat}")
+    print(f"balanced control model (once)     {t_balance * 1e3:8.2f} ms  = {t_balance / t_lqr:6.1f} x one control.lqr ({t_lqr * 1e3:.2f} ms)")
     print(f"design (LQR + Kalman + discrete)  {t_design * 1e3:8.2f} ms  = {t_design / t_lqr:6.1f} x one control.lqr ({t_lqr * 1e3:.2f} ms)")
     print(f"closed-loop flutter (2 scans)     {t_sweep * 1e3:8.1f} ms  = {t_sweep / t_design:6.1f} x one design")
     print(f"1 s simulation at 1 kHz           {t_sim * 1e3:8.1f} ms  = {t_sim / t_bare:6.2f} x the bare numpy loop ({t_bare * 1e3:.1f} ms)")
