@@ -43,7 +43,8 @@ class StabilityLimit:
         The crossing root (tau time).
     mode : str or None
         ``plunge``/``pitch``/``flap`` (dominant displacement of the plant part of the
-        eigenvector) or ``compensator`` (eigenvector mostly in compensator states).
+        eigenvector), ``divergence (<dof>)`` for a real root, or ``compensator`` (eigenvector
+        mostly in compensator states).
     """
 
     speed: Optional[float]
@@ -76,11 +77,13 @@ def _unstable_root(matrix):
     return eigenvalues[i], vectors[:, i]
 
 
-def _mode_name(vector, n_plant):
+def _mode_name(eigenvalue, vector, n_plant):
     plant, compensator = vector[:n_plant], vector[n_plant:]
     if np.linalg.norm(compensator) > 0 and np.linalg.norm(plant) < 1e-3 * np.linalg.norm(compensator):
         return "compensator"
-    return DOF_NAMES[int(np.argmax(np.abs(plant[:3])))]
+    dof = DOF_NAMES[int(np.argmax(np.abs(plant[:3])))]
+    # A real root through zero is a static (divergence-type) loss of stability.
+    return f"divergence ({dof})" if abs(eigenvalue.imag) < 1e-6 else dof
 
 
 def stability_limit(state_matrix, v_start, v_max, n_plant, n_grid=40, rtol=1e-6, progress=False):
@@ -127,7 +130,7 @@ def stability_limit(state_matrix, v_start, v_max, n_plant, n_grid=40, rtol=1e-6,
             lower = middle
     speed = 0.5 * (lower + upper)
     eigenvalue, vector = _unstable_root(state_matrix(speed))
-    return StabilityLimit(float(speed), float(v_max), complex(eigenvalue), _mode_name(vector, n_plant))
+    return StabilityLimit(float(speed), float(v_max), complex(eigenvalue), _mode_name(eigenvalue, vector, n_plant))
 
 
 @dataclass(frozen=True)

@@ -152,7 +152,7 @@ def format_table(results):
             f"  open_loop_flutter_speed           {res['open_loop_flutter_speed']:.4f} ({res['open_loop_unstable_mode']} mode)",
             f"  design_speed                      {res['design_speed']:.4f}",
             f"  closed_loop_flutter_speed_fixed   {_fmt(res['closed_loop_flutter_speed_fixed'])}"
-            f"  (+{_fmt(res['increase_percent_fixed'], '.1f')} %)",
+            f"  (+{_fmt(res['increase_percent_fixed'], '.1f')} %, {res['closed_loop_mode_fixed']})",
             f"  closed_loop_flutter_speed_scheduled {scheduled}"
             + ("" if res["increase_percent_scheduled"] is None else f"  (+{res['increase_percent_scheduled']:.1f} %)"),
         ]

@@ -33,6 +33,8 @@ PAPER = {
 
 def add_arguments(parser):
     add_scenario_source_arguments(parser)
+    # The paper's closed-loop results (Fig. 14-16) are at Mach 0.5.
+    parser.set_defaults(mach=0.5)
     parser.add_argument("--output", "-o", default="report", metavar="DIR",
                         help="report directory (default ./report)")
     parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT, help="state weight (default 10)")
@@ -152,6 +154,14 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
             + ", ".join(f"{k} {v:.4f} ({v / results[k]['open_loop_flutter_speed']:.2f} v*_f)"
                         for k, v in lower.items() if v is not None)
             + "; a real controller would schedule or be designed for robustness over its speed range.")
+    lines += ["", "Figures: closed-loop root loci (paper Fig. 14) "
+              + ", ".join(f"`root_locus_{k}.png`" for k in kinds)
+              + "; open-loop perturbation (Fig. 15) "
+              + ", ".join(f"`perturbation_open_{k}.png`" for k in kinds)
+              + "; closed-loop perturbation (Fig. 16) "
+              + ", ".join(f"`perturbation_closed_{k}.png`" for k in kinds) + ".", ""]
+    lines += [f"![closed-loop root locus {k}](root_locus_{k}.png)" for k in kinds]
+    lines += [f"![closed-loop perturbation {k}](perturbation_closed_{k}.png)" for k in kinds]
     lines.append("")
     return "\n".join(lines)
 
