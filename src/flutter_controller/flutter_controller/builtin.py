@@ -93,7 +93,9 @@ class PitchRateController(Controller):
 
     The derivative s w_c / (s + w_c) (tau time) is discretised by Tustin at the sample step, so
     it needs no rate sensor. A trailing-edge-down flap (beta > 0) pitches the section nose down,
-    so a positive gain opposes the pitch rate.
+    so a positive gain opposes the pitch rate. A minimal alternative to exercise the interface,
+    not a tuned design: on karpel1981 at 1.05 v*_f the defaults lower the pitch growth rate from
+    about 5.1 to 3.8 1/s but do not stabilise the section.
 
     Parameters
     ----------

@@ -166,7 +166,10 @@ def scenario_model(scenario):
 @functools.lru_cache(maxsize=16)
 def _open_loop_flutter(params, flap, mach):
     model = _model(params, flap, mach)
-    result = find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu)
+    try:
+        result = find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu)
+    except ValueError as exc:  # e.g. a section already unstable at the lowest speed
+        raise InputError(f"open-loop flutter search of the {flap} flap at Mach {mach:g} failed: {exc}") from None
     if result is None:
         raise InputError(f"no open-loop flutter of the {flap} flap at Mach {mach:g} for v* in "
                          f"{OPEN_LOOP_SPEED_RANGE}; give the speed as v* (speed) instead")
