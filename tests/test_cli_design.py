@@ -92,3 +92,18 @@ def test_report_section_verdicts_follow_the_numbers(design_all):
     lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("3.", "5.")}
     assert lines["3."].endswith("Does not hold.")
     assert "Morphing below plain does not hold" in lines["5."]
+
+
+def test_simulate_reads_a_scenario_file_that_options_override(tmp_path, capsys):
+    path = tmp_path / "s.yaml"
+    path.write_text("flap: morph2\nspeed: 0.45\nduration_s: 5.0\nmeasurement_noise: 1.0e-4\nseed: 3\n")
+    assert main(["simulate", "--scenario", str(path), "--duration", "0.2", "--controller", "none", "--json"]) == 0
+    scenario = json.loads(capsys.readouterr().out)["scenario"]
+    assert scenario["flap"] == "morph2" and scenario["speed"] == 0.45 and scenario["duration_s"] == 0.2
+    assert scenario["seed"] == 3 and scenario["speed_ratio"] is None
+    path.write_text("flap: [unclosed\n")
+    assert main(["simulate", "--scenario", str(path)]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    path.write_text("flap: plain\nspede: 0.4\n")
+    assert main(["simulate", "--scenario", str(path)]) == 2
+    assert "unknown scenario key 'spede'" in capsys.readouterr().err
