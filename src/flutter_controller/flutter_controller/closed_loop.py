@@ -12,7 +12,11 @@ The closed-loop flutter speed is the first speed above v*_d at which any closed-
 structural or compensator, reaches Re = 0 (scan, then bisection). `flutter_sim.flutter.find_flutter`
 follows only the structural branches seeded at a low speed, where a fixed design need not be
 stable, so the closed loop uses this spectral-abscissa search; for the open loop both agree
-(tested).
+(tested). Limitation: an unstable window narrower than one scan step (1/39 of the range) can be
+missed.
+
+The compensator is designed on `lqg.control_model` (balanced ROM); every closed-loop matrix here
+couples it with the full model, the plant the simulation runs.
 """
 from dataclasses import dataclass
 from typing import Optional
