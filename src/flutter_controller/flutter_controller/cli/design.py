@@ -89,6 +89,14 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
     fixed_metrics = fixed_run.metrics()
     design = lqg.design_for_model(model, result.design_speed, q, r)
     compensator_poles = np.linalg.eigvals(design.compensator_matrices()[0])
+    # How far the weights can move the regulator: least-damped pole of A - B K at the
+    # perturbation speed for r and for r / 100 (cheaper control).
+    least_damped = []
+    for weight in (r, r / 100.0):
+        at_speed = lqg.design_for_model(model, closed_run.v_star, q, weight)
+        poles = np.linalg.eigvals(at_speed.A - at_speed.B @ at_speed.lqr_gain)
+        pole = poles[np.argmax(poles.real)]
+        least_damped.append([float(pole.real), float(abs(pole.imag))])
     if plot_dir is not None:
         v_grid = open_loop.flutter_speed * np.linspace(low, min(high, 2.0), 60)
         closed_loop.plot_closed_loop_root_locus(
@@ -116,6 +124,8 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
         "increase_percent_fixed": result.increase_percent_fixed,
         "increase_percent_scheduled": result.increase_percent_scheduled,
         "compensator_max_real_part": float(compensator_poles.real.max()),
+        "regulator_least_damped_pole": least_damped[0],
+        "regulator_least_damped_pole_r_over_100": least_damped[1],
         "perturbation": {
             "speed": closed_run.v_star,
             "speed_ratio": perturbation_speed_ratio,

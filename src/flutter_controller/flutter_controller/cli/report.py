@@ -146,6 +146,18 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
         "real part of the fixed compensator's poles (eig(A - B K - L C) at the design speed): "
         + ", ".join(f"{k} {v:.3g}" for k, v in compensator.items())
         + f". {_holds(all(v < 0 for v in compensator.values())).capitalize()}.")
+    poles = {k: (results[k]["regulator_least_damped_pole"], results[k]["regulator_least_damped_pole_r_over_100"])
+             for k in kinds}
+    insensitive = all(abs(a[0] - b[0]) < 0.1 * abs(a[0]) for a, b in poles.values())
+    lines.append(
+        "8. Why the settling is slow here: the least-damped pole of the regulator (A - B K) at "
+        "1.05 v*_f, for r and for r / 100: "
+        + ", ".join(f"{k} {a[0]:.4f}{a[1]:+.4f}i / {b[0]:.4f}{b[1]:+.4f}i" for k, (a, b) in poles.items())
+        + (". A 100-fold cheaper control moves it by less than 10 %: the single-input LQR is at its "
+           "cheap-control limit, where the finite closed-loop poles are fixed by the zeros of the "
+           "beta_c-to-state transfer functions (in this model several lie near the flutter "
+           "frequency), so no choice of q/r gives the paper's 0.1 s here." if insensitive else
+           ". Cheaper control damps it further: the settling time depends on the weights."))
     lower = {k: results[k]["fixed_unstable_below"] for k in kinds}
     if any(v is not None for v in lower.values()):
         lines.append(
