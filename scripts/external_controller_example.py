@@ -26,12 +26,21 @@ LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=Re
 
 
 class PitchRateFeedback(Node):
-    def __init__(self, gain_s):
+    def __init__(self, gain_s, command_readers):
         super().__init__("external_controller")
         self.gain_s = gain_s
+        self.command_readers = command_readers
         self.previous = None  # (time [s], pitch [rad]) of the last measurement
         self.command = FlapCommand(controller="external_pitch_rate")
         self.publisher = self.create_publisher(FlapCommand, "/flutter/flap_command", LOOP_QOS)
+        self.subscribe_timer = self.create_timer(0.01, self.subscribe_when_readers_matched)
+
+    def subscribe_when_readers_matched(self):
+        # The plant starts once this subscription exists; creating it only after the command
+        # publisher has matched the plant and the recorder means no command misses the bag.
+        if self.publisher.get_subscription_count() < self.command_readers:
+            return
+        self.destroy_timer(self.subscribe_timer)
         self.create_subscription(AeroelasticMeasurement, "/flutter/measurement", self.on_measurement, LOOP_QOS)
 
     def on_measurement(self, msg):
@@ -50,6 +59,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gain", type=float, default=0.002,
                         help="flap angle per pitch rate [s] (rad per rad/s; default 0.002)")
+    parser.add_argument("--command-readers", type=int, default=2,
+                        help="readers of the commands to wait for before subscribing (default 2: the "
+                        "plant and the recorder that flutter launch runs)")
     args, ros_args = parser.parse_known_args()
 
     def stop(signum, frame):
@@ -57,7 +69,7 @@ def main():
 
     signal.signal(signal.SIGTERM, stop)  # rclpy's own handlers chain to this one
     rclpy.init(args=ros_args)
-    node = PitchRateFeedback(args.gain)
+    node = PitchRateFeedback(args.gain, args.command_readers)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -13,7 +13,9 @@ run's messages are reproducible bit for bit; in ``realtime`` mode the wall-clock
 answer.
 
 ROS parameters: ``controller``, ``controller_options_json`` (JSON object of keyword options
-of the controller class), ``mode``, and the scenario fields (see :mod:`flutter_sim.plant_node`).
+of the controller class), ``mode``, ``command_readers`` (the measurements are subscribed only
+once the command publisher has matched this many readers: 1 for the plant, 2 with a recorder),
+and the scenario fields (see :mod:`flutter_sim.plant_node`).
 
 Run: ``python -m flutter_controller.controller_node --ros-args --params-file controller.yaml``.
 """
@@ -21,7 +23,8 @@ import sys
 
 from flutter_sim.ros_runtime import run_node
 
-CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": "lockstep"}
+CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": "lockstep",
+                       "command_readers": 1}
 
 
 def make_controller_node(args):
@@ -58,8 +61,18 @@ def make_controller_node(args):
             self.controller.reset()
             self.seen_measurement = False
             self.command = command_class(controller=self.controller.name)
+            self.command_readers = int(options["command_readers"])
             self.command_pub = self.create_publisher(
                 command_class, topics.FLAP_COMMAND.name, topics.FLAP_COMMAND.qos.to_rclpy())
+            self.subscribe_timer = self.create_timer(0.01, self.subscribe_when_readers_matched)
+
+        def subscribe_when_readers_matched(self):
+            # DDS matches each writer-reader pair on its own. Subscribing to the measurements
+            # only once the command publisher has matched every reader (the plant, the
+            # recorder) makes the plant, which waits for this subscription, start no earlier.
+            if self.command_pub.get_subscription_count() < self.command_readers:
+                return
+            self.destroy_timer(self.subscribe_timer)
             self.create_subscription(measurement_class, topics.MEASUREMENT.name, self.on_measurement,
                                      topics.MEASUREMENT.qos.to_rclpy())
             self.get_logger().info(f"controller {self.controller.name} ready")

@@ -206,6 +206,13 @@ def run_graph(plant_parameters, controller_parameters, recorder_parameters, *, c
             plant_parameters = dict(plant_parameters, summary_file=summary_file,
                                     discovery_timeout_s=float(discovery_timeout_s),
                                     wait_for_recorder=recorder_parameters is not None)
+            if recorder_parameters is not None:
+                # The plant starts once the recorder has matched every publisher.
+                ready_file = os.path.join(run_dir, "recorder_ready")
+                recorder_parameters = dict(recorder_parameters, ready_file=ready_file)
+                plant_parameters["wait_for_file"] = ready_file
+            controller_parameters = dict(controller_parameters,
+                                         command_readers=2 if recorder_parameters is not None else 1)
             env = ros_runtime.ros_environment(domain_id)
             with Supervisor(env, run_dir) as supervisor:
                 try:
@@ -348,7 +355,7 @@ def graph_parameters(config, overrides, source="config"):
                 NODE_NAMES[RECORDER]: {"chunk_bytes", "flush_period_s", "end_grace_s"}}
     # Keys the launcher sets itself.
     reserved = {"summary_file", "discovery_timeout_s", "wait_for_recorder", "wait_for_controller", "bag",
-                "custom_data_json"}
+                "custom_data_json", "ready_file", "wait_for_file", "command_readers"}
     scenario = {}
     own = {name: {} for name in own_keys}
     shared = dict(config.get("*", {}))

@@ -22,11 +22,14 @@ non-finite answer to the current step still completes it (in lock-step). An answ
 already completed (missed, or answered before) is counted as late and ignored.
 
 Before step 0 the plant waits (at most ``discovery_timeout_s``) until the controller
-(``wait_for_controller``) and the recorder (``wait_for_recorder``) have matched its topics.
+(``wait_for_controller``) and the recorder (``wait_for_recorder``) have matched its topics and
+the file ``wait_for_file`` exists (the launcher names the recorder's ``ready_file``, written
+once the recorder has matched every publisher, the controller's included).
 
 ROS parameters: every field of :class:`flutter_sim.scenario.Scenario` (``preset``, ``flap``,
 ``speed_ratio``, ``duration_s``, ...; unset ones take the scenario defaults) and ``mode``,
 ``step_timeout_s``, ``discovery_timeout_s``, ``wait_for_controller``, ``wait_for_recorder``,
+``wait_for_file``,
 ``summary_file`` (JSON summary written at the end: steps, missed steps, rejected commands,
 wall time, measurement-to-command latency percentiles). A YAML file in the
 ``ros__parameters`` layout is loaded with ``--ros-args --params-file FILE``.
@@ -46,6 +49,7 @@ PLANT_DEFAULTS = {
     "discovery_timeout_s": 30.0,
     "wait_for_controller": True,
     "wait_for_recorder": False,
+    "wait_for_file": "",
     "summary_file": "",
 }
 # Parameters every rclpy node may carry.
@@ -109,6 +113,7 @@ def make_plant_node(args):
     """Build the plant node (heavy imports here, after ``run_node`` set up signals)."""
     import json
     import math
+    import os
     import time
 
     from rclpy.duration import Duration
@@ -136,6 +141,7 @@ def make_plant_node(args):
             self.discovery_timeout_s = float(options["discovery_timeout_s"])
             self.wait_for_controller = bool(options["wait_for_controller"])
             self.wait_for_recorder = bool(options["wait_for_recorder"])
+            self.wait_for_file = options["wait_for_file"]
             self.summary_file = options["summary_file"]
 
             self.plant = build_plant(self.scenario)
@@ -182,7 +188,8 @@ def make_plant_node(args):
                     and (not self.wait_for_recorder
                          or (self.state_pub.get_subscription_count() >= 1
                              and self.event_pub.get_subscription_count() >= 1
-                             and self.count_subscribers(topics.FLAP_COMMAND.name) >= 2)))
+                             and self.count_subscribers(topics.FLAP_COMMAND.name) >= 2))
+                    and (not self.wait_for_file or os.path.exists(self.wait_for_file)))
 
         def wait_for_peers(self):
             if not self.peers_ready():
@@ -220,25 +227,25 @@ def make_plant_node(args):
             if self.clock_pub is not None:
                 self.stamp(self.clock.clock, k)
                 self.clock_pub.publish(self.clock)
+            # The measurement first: it is on the loop's critical path, the truth is not.
+            measurement = self.measurement
+            if self.mode == LOCKSTEP:
+                self.stamp(measurement.header.stamp, k)
+            else:  # flutter_msgs: real-time samples carry the wall-clock time
+                measurement.header.stamp = self.get_clock().now().to_msg()
+            measurement.step = k
+            measurement.plunge, measurement.pitch, measurement.flap = self.plant.measure().tolist()
+            self.sent_ns[k] = time.monotonic_ns()
+            self.measurement_pub.publish(measurement)
+            self.step_deadline_ns = self.sent_ns[k] + self.step_timeout_ns
             truth = self.plant.truth()
             state = self.state
-            if self.mode == LOCKSTEP:
-                self.stamp(state.header.stamp, k)
-            else:  # flutter_msgs: real-time samples carry the wall-clock time
-                state.header.stamp = self.get_clock().now().to_msg()
+            state.header.stamp = measurement.header.stamp
             state.step = k
             state.structural_state = truth["structural_state"].tolist()
             state.aero_state = truth["aero_state"].tolist()
             state.cl, state.cm, state.c_beta = truth["cl"], truth["cm"], truth["c_beta"]
             self.state_pub.publish(state)
-            y = self.plant.measure()
-            measurement = self.measurement
-            measurement.header.stamp = state.header.stamp
-            measurement.step = k
-            measurement.plunge, measurement.pitch, measurement.flap = float(y[0]), float(y[1]), float(y[2])
-            self.sent_ns[k] = time.monotonic_ns()
-            self.measurement_pub.publish(measurement)
-            self.step_deadline_ns = self.sent_ns[k] + self.step_timeout_ns
 
         def advance(self):
             """Apply the held command over [k, k+1]; publish step k+1 or end the scenario."""

@@ -10,11 +10,13 @@ after the plant's ``end`` event the node waits, at most ``end_grace_s``, until i
 measurements, states and commands as the event's detail says were sent, then exits.
 
 ROS parameters: ``bag`` (directory to create, required), ``custom_data_json`` (JSON object of
-scenario parameters stored in the bag), ``chunk_bytes``, ``flush_period_s`` (a chunk is closed
+scenario parameters stored in the bag), ``ready_file`` (created once every recorded topic has
+a matched publisher, so a plant can wait for it before step 0), ``chunk_bytes``, ``flush_period_s`` (a chunk is closed
 at least this often, so a kill loses little even on slow topics), ``end_grace_s``.
 
 Run: ``python -m flutter_sim.recorder_node --ros-args -p bag:=bags/run``.
 """
+import os
 import sys
 
 from flutter_sim.ros_runtime import ShutdownRequested, run_node
@@ -52,6 +54,7 @@ def make_recorder_node(args):
             chunk_bytes = self.declare_parameter("chunk_bytes", DEFAULT_CHUNK_BYTES).value
             flush_period_s = self.declare_parameter("flush_period_s", 1.0).value
             self.end_grace_s = self.declare_parameter("end_grace_s", 2.0).value
+            self.ready_file = self.declare_parameter("ready_file", "").value
             if not bag_dir:
                 raise InputError("recorder: parameter 'bag' (bag directory to create) is required")
             try:
@@ -75,7 +78,17 @@ def make_recorder_node(args):
                 for topic in topics.RECORDED
             ]
             self.create_timer(flush_period_s, self.bag.flush)
+            if self.ready_file:
+                self.ready_timer = self.create_timer(0.01, self._check_ready)
             self.get_logger().info(f"recording into {self.bag.path}")
+
+        def _check_ready(self):
+            # Every recorded topic has a matched publisher: nothing the graph sends is lost.
+            if all(sub.get_publisher_count() >= 1 for sub in self._subscriptions):
+                self.destroy_timer(self.ready_timer)
+                with open(self.ready_file + ".tmp", "w", encoding="utf-8") as file:
+                    file.write("ready\n")
+                os.replace(self.ready_file + ".tmp", self.ready_file)
 
         def _make_callback(self, topic):
             def on_message(data, info):

@@ -1,0 +1,327 @@
+"""Integration tests of the ROS 2 graph (plant, controller, recorder processes), issue 5.
+
+Short lock-step scenarios on isolated domains. Every bag is read back with the independent
+reader (``mcap`` + ``mcap_ros2``'s decoder, schemas taken from the bag), never with the
+project's own bag code; the offline references come from `flutter_controller.simulation`.
+"""
+import functools
+import glob
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from flutter_controller.builtin import make_controller
+from flutter_controller.launcher import run_scenario
+from flutter_controller.simulation import simulate
+from flutter_sim import ros_runtime
+from flutter_sim.scenario import Scenario
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PYTHON = ros_runtime.project_paths().venv_python
+# Above the open-loop flutter speed; small measurement noise so that the seed matters.
+SCENARIO = Scenario(speed_ratio=1.15, duration_s=0.5, measurement_noise=1e-6, seed=3)
+SHORT = SCENARIO.with_changes(duration_s=0.3)
+
+USER_CONTROLLERS = '''
+import math
+import os
+import signal
+
+from flutter_controller.interface import Controller
+
+
+class NanBurst(Controller):
+    """A small sine command, not finite at steps 10..14."""
+
+    name = "nan_burst"
+
+    def __init__(self, context, amplitude=0.01):
+        self.amplitude = amplitude
+
+    def reset(self):
+        pass
+
+    def on_measurement(self, step, y):
+        if 10 <= step < 15:
+            return float("nan")
+        return self.amplitude * math.sin(0.05 * step)
+
+
+class DiesAtStep100(Controller):
+    """Open loop that kills its own process (SIGKILL) when measurement 100 arrives."""
+
+    name = "dies"
+
+    def __init__(self, context):
+        pass
+
+    def reset(self):
+        pass
+
+    def on_measurement(self, step, y):
+        if step == 100:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return 0.0
+'''
+
+
+@pytest.fixture(scope="module")
+def user_module_dir(tmp_path_factory):
+    """A directory with the module ``user_controllers``, on PYTHONPATH of this test and its children."""
+    directory = tmp_path_factory.mktemp("user_controllers")
+    (directory / "user_controllers.py").write_text(textwrap.dedent(USER_CONTROLLERS))
+    previous = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = str(directory) + (os.pathsep + previous if previous else "")
+    sys.path.insert(0, str(directory))
+    yield directory
+    sys.path.remove(str(directory))
+    if previous is None:
+        os.environ.pop("PYTHONPATH")
+    else:
+        os.environ["PYTHONPATH"] = previous
+
+
+@pytest.fixture(scope="module")
+def bag_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("bags")
+
+
+@pytest.fixture(scope="module")
+def graph_run(bag_root):
+    """``graph_run(label, scenario, **run_scenario options) -> (summary, bag)``, each run once."""
+
+    @functools.cache
+    def run(label, scenario, controller="lqg", step_timeout_s=None, external=False):
+        plant = {} if step_timeout_s is None else {"step_timeout_s": step_timeout_s}
+        command = [PYTHON, os.path.join(ROOT, "scripts", "external_controller_example.py")] if external else None
+        summary = run_scenario(scenario, str(bag_root / label), plant=plant,
+                               controller={"controller": controller}, controller_command=command)
+        return summary, read_bag(summary["bag"])
+
+    return run
+
+
+def read_bag(bag_dir):
+    """``{topic: [(mcap Message, decoded message), ...]}`` in log-time order (independent reader)."""
+    [path] = glob.glob(os.path.join(bag_dir, "*.mcap"))
+    by_topic = {}
+    with open(path, "rb") as file:
+        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        assert reader.get_summary() is not None, "bag not finalized"
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            by_topic.setdefault(channel.topic, []).append((message, decoded))
+    return by_topic
+
+
+def trajectory(bag):
+    """Arrays by step: true state x_k (n, n_states), measurement y_k (n, 3), command (n,)."""
+    states = sorted((m.step, np.r_[m.structural_state, m.aero_state]) for _, m in bag["/flutter/state"])
+    measurements = sorted((m.step, (m.plunge, m.pitch, m.flap)) for _, m in bag["/flutter/measurement"])
+    commands = sorted((m.step, m.flap_angle) for _, m in bag.get("/flutter/flap_command", []))
+    assert [k for k, _ in states] == list(range(len(states)))
+    return (np.array([x for _, x in states]), np.array([y for _, y in measurements]),
+            np.array([u for _, u in commands]), [k for k, _ in commands])
+
+
+def events(bag, kind):
+    return [m for _, m in bag["/flutter/events"] if m.kind == kind]
+
+
+def pitch_envelopes(bag, dt_s):
+    """max |alpha| of the true state over [0.05, 0.15] s and over the last 0.1 s of the run."""
+    states, _, _, _ = trajectory(bag)
+    pitch = np.abs(states[:, 1])
+    t = np.arange(pitch.size) * dt_s
+    return pitch[(t >= 0.05) & (t < 0.15)].max(), pitch[t >= t[-1] - 0.1].max(), pitch.max()
+
+
+def test_closed_loop_decays_and_open_loop_grows(graph_run):
+    _, closed = graph_run("lqg_a", SCENARIO)
+    _, opened = graph_run("none", SCENARIO, controller="none")
+    early, late, peak = pitch_envelopes(opened, SCENARIO.dt_s)
+    assert late > 1.2 * early, f"open loop above flutter should grow: {early:.3g} -> {late:.3g} rad"
+    early, late, peak = pitch_envelopes(closed, SCENARIO.dt_s)
+    assert late < 0.1 * peak, f"LQG loop should decay: peak {peak:.3g}, last 0.1 s {late:.3g} rad"
+    assert {m.controller for _, m in closed["/flutter/flap_command"]} == {"lqg"}
+    assert {m.controller for _, m in opened["/flutter/flap_command"]} == {"none"}
+
+
+def test_lockstep_bag_equals_offline_simulation_and_repeats_exactly(graph_run):
+    summary, bag = graph_run("lqg_a", SCENARIO)
+    assert summary["steps"] == SCENARIO.n_steps and summary["missed_steps"] == 0
+    states, measurements, commands, steps = trajectory(bag)
+    offline = simulate(SCENARIO, make_controller("lqg", SCENARIO))
+    assert states.shape == offline.state.shape
+    assert np.max(np.abs(states - offline.state)) <= 1e-12
+    assert np.max(np.abs(measurements - offline.measurement)) <= 1e-12
+    assert steps == list(range(SCENARIO.n_steps))
+    assert np.max(np.abs(commands - offline.flap_command)) <= 1e-12
+
+    _, again = graph_run("lqg_b", SCENARIO)
+    for topic in ("/flutter/measurement", "/flutter/state", "/flutter/flap_command", "/flutter/events"):
+        first = sorted(m.data for m, _ in bag[topic])
+        second = sorted(m.data for m, _ in again[topic])
+        assert first == second, f"{topic}: message data differ between two runs with one seed"
+
+
+def test_bag_metadata_holds_the_scenario_and_qos(graph_run):
+    summary, bag = graph_run("lqg_a", SCENARIO)
+    metadata = yaml.safe_load(open(os.path.join(summary["bag"], "metadata.yaml")))["rosbag2_bagfile_information"]
+    assert metadata["custom_data"]["speed_ratio"] == "1.15"
+    assert metadata["custom_data"]["controller"] == "lqg"
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in metadata["topics_with_message_count"]}
+    assert counts["/flutter/measurement"] == len(bag["/flutter/measurement"]) == SCENARIO.n_steps
+    for entry in metadata["topics_with_message_count"]:
+        assert entry["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    [start] = events(bag, "start")
+    assert f"steps={SCENARIO.n_steps}" in start.detail
+
+
+def test_controller_chosen_by_parameter_closes_the_loop(graph_run):
+    summary, bag = graph_run("velocity", SHORT, controller="velocity")
+    assert summary["missed_steps"] == 0 and summary["rejected_commands"] == 0
+    states, _, commands, steps = trajectory(bag)
+    assert steps == list(range(SHORT.n_steps))
+    assert {m.controller for _, m in bag["/flutter/flap_command"]} == {"velocity"}
+    offline = simulate(SHORT, make_controller("velocity", SHORT))
+    assert np.max(np.abs(commands - offline.flap_command)) <= 1e-12
+    assert np.max(np.abs(states - offline.state)) <= 1e-12
+
+
+def test_user_controller_by_dotted_path_and_non_finite_commands_are_rejected(graph_run, user_module_dir):
+    from flutter_controller.interface import Controller
+    import user_controllers
+
+    summary, bag = graph_run("user", SHORT, controller="user_controllers:NanBurst")
+    assert summary["rejected_commands"] == 5 and summary["missed_steps"] == 0
+    rejected = events(bag, "command_rejected")
+    assert [e.detail.split()[0] for e in rejected] == [f"step={k}" for k in range(10, 15)]
+    assert {m.controller for _, m in bag["/flutter/flap_command"]} == {"nan_burst"}
+    assert sum(math.isnan(m.flap_angle) for _, m in bag["/flutter/flap_command"]) == 5
+
+    class HeldNanBurst(Controller):
+        """What the plant should have applied: the last valid command through the NaN burst."""
+        name = "held"
+
+        def __init__(self):
+            self.burst = user_controllers.NanBurst(None)
+
+        def reset(self):
+            pass
+
+        def on_measurement(self, step, y):
+            return self.burst.on_measurement(9 if 10 <= step < 15 else step, y)
+
+    states, _, _, _ = trajectory(bag)
+    offline = simulate(SHORT, HeldNanBurst())
+    assert np.max(np.abs(states - offline.state)) <= 1e-12
+
+
+def test_external_controller_process_closes_the_loop(graph_run):
+    summary, bag = graph_run("external", SHORT, external=True)
+    assert summary["missed_steps"] == 0 and summary["rejected_commands"] == 0
+    _, _, commands, steps = trajectory(bag)
+    assert steps == list(range(SHORT.n_steps))
+    assert {m.controller for _, m in bag["/flutter/flap_command"]} == {"external_pitch_rate"}
+    assert np.count_nonzero(commands) > SHORT.n_steps // 2
+
+
+def test_killed_controller_plant_finishes_and_bag_records_missed_steps(graph_run, user_module_dir):
+    summary, bag = graph_run("killed", SHORT, controller="user_controllers:DiesAtStep100", step_timeout_s=0.02)
+    n = SHORT.n_steps
+    assert summary["steps"] == n and summary["exit_status"]["controller"] == -signal.SIGKILL
+    assert len(bag["/flutter/measurement"]) == n
+    assert sorted(m.step for _, m in bag["/flutter/flap_command"]) == list(range(100))
+    missed = [int(e.detail.split()[0].split("=")[1]) for e in events(bag, "missed_step")]
+    # Every step from the kill on ran without its command; a loaded machine may also have made
+    # an earlier answer late (then it was missed too).
+    assert set(range(100, n)) <= set(missed) and len(missed) == len(set(missed))
+    assert summary["missed_steps"] == len(missed)
+    [end] = events(bag, "end")
+    assert f"missed_steps={len(missed)}" in end.detail
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as file:
+            return file.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_sigterm_to_launcher_stops_every_child_and_leaves_a_valid_bag(bag_root):
+    bag_dir = bag_root / "sigterm"
+    launcher = subprocess.Popen(
+        [os.path.join(ROOT, "scripts", "flutter"), "launch", "--duration", "60", "--speed-ratio", "1.15",
+         "--bag", str(bag_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        while "running (" not in line:
+            line = launcher.stderr.readline()
+            assert line or launcher.poll() is None, "launcher ended before starting the graph"
+        pids = [int(part.split()[-1]) for part in line.split("(", 1)[1].rstrip(")\n").split(",")]
+        assert len(pids) == 3
+        # Terminate once the loop is running and part of the bag is on disk.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            metadata = bag_dir / "metadata.yaml"
+            if metadata.exists() and yaml.safe_load(metadata.read_text())[
+                    "rosbag2_bagfile_information"]["message_count"] > 0:
+                break
+            time.sleep(0.1)
+        launcher.send_signal(signal.SIGTERM)
+        assert launcher.wait(timeout=30) == 128 + signal.SIGTERM
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        launcher.communicate()
+    assert not [pid for pid in pids if _alive(pid)]
+    bag = read_bag(str(bag_dir))
+    steps = [m.step for _, m in bag["/flutter/measurement"]]
+    assert 0 < len(steps) < 60000 and steps == list(range(len(steps)))
+    metadata = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["message_count"] == sum(len(messages) for messages in bag.values())
+
+
+def test_config_file_in_ros_parameters_layout_routes_parameters(tmp_path):
+    from flutter_controller.launcher import graph_parameters, load_config
+
+    path = tmp_path / "run.yaml"
+    path.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"flap": "morph3", "duration_s": 0.2, "mode": "realtime"}},
+        "flutter_plant": {"ros__parameters": {"step_timeout_s": 0.5}},
+        "/flutter_controller": {"ros__parameters": {"controller": "velocity"}},
+        "flutter_recorder": {"ros__parameters": {"chunk_bytes": 4096}}}))
+    scenario, plant, controller, recorder = graph_parameters(load_config(str(path)), {"seed": 9})
+    assert (scenario.flap, scenario.duration_s, scenario.seed) == ("morph3", 0.2, 9)
+    assert plant == {"mode": "realtime", "step_timeout_s": 0.5}
+    assert controller == {"mode": "realtime", "controller": "velocity"}
+    assert recorder == {"chunk_bytes": 4096}
+
+
+@pytest.mark.parametrize("document, message", [
+    ({"flutter_plant": {"flap": "plain"}}, "ros__parameters"),
+    ({"someone_else": {"ros__parameters": {}}}, "unknown node"),
+    ({"/**": {"ros__parameters": {"colour": "red"}}}, "unknown parameter 'colour'"),
+    ({"flutter_plant": {"ros__parameters": {"controller": "lqg"}}}, "unknown parameter 'controller'"),
+    ({"/**": {"ros__parameters": {"summary_file": "x"}}}, "set by the launcher"),
+    ({"/**": {"ros__parameters": {"flap": "wavy"}}}, "unknown flap kind"),
+])
+def test_bad_config_is_one_line_input_error(tmp_path, capsys, document, message):
+    from flutter_controller.cli.main import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(document))
+    assert main(["launch", "--config", str(path)]) == 2
+    stderr = capsys.readouterr().err
+    assert stderr.startswith("flutter launch: error: ") and stderr.count("\n") == 1 and message in stderr, stderr
