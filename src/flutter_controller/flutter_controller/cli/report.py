@@ -146,6 +146,17 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
         "real part of the fixed compensator's poles (eig(A - B K - L C) at the design speed): "
         + ", ".join(f"{k} {v:.3g}" for k, v in compensator.items())
         + f". {_holds(all(v < 0 for v in compensator.values())).capitalize()}.")
+    lower = {k: results[k]["fixed_unstable_below"] for k in kinds}
+    if any(v is not None for v in lower.values()):
+        lines.append(
+            "7. Not in the paper: the fixed design is not stable at every lower speed. Below these "
+            "v* its closed loop is unstable: "
+            + ", ".join(f"{k} {v:.4f} ({v / results[k]['open_loop_flutter_speed']:.2f} v*_f)"
+                        for k, v in lower.items() if v is not None)
+            + "; a real controller would schedule or be designed for robustness over its speed range.")
+    else:
+        lines.append("7. Not in the paper: the fixed design keeps the closed loop stable over the whole "
+                     "scan below its design speed, for every flap.")
     poles = {k: (results[k]["regulator_least_damped_pole"], results[k]["regulator_least_damped_pole_r_over_100"])
              for k in kinds}
     insensitive = all(abs(a[0] - b[0]) < 0.1 * abs(a[0]) for a, b in poles.values())
@@ -158,14 +169,6 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
            "beta_c-to-state transfer functions (in this model several lie near the flutter "
            "frequency), so no choice of q/r gives the paper's 0.1 s here." if insensitive else
            ". Cheaper control damps it further: the settling time depends on the weights."))
-    lower = {k: results[k]["fixed_unstable_below"] for k in kinds}
-    if any(v is not None for v in lower.values()):
-        lines.append(
-            "7. Not in the paper: the fixed design is not stable at every lower speed. Below these "
-            "v* its closed loop is unstable: "
-            + ", ".join(f"{k} {v:.4f} ({v / results[k]['open_loop_flutter_speed']:.2f} v*_f)"
-                        for k, v in lower.items() if v is not None)
-            + "; a real controller would schedule or be designed for robustness over its speed range.")
     lines += ["", "Figures: closed-loop root loci (paper Fig. 14) "
               + ", ".join(f"`root_locus_{k}.png`" for k in kinds)
               + "; open-loop perturbation (Fig. 15) "
