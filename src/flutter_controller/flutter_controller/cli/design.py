@@ -22,6 +22,7 @@ from .. import closed_loop, lqg
 from ..builtin import make_controller
 from ..simulation import plot_responses, simulate
 
+OPEN_LOOP_RUN_S = 1.0
 HELP = "LQG compensator per flap: closed-loop flutter speed (fixed/scheduled) and perturbation response"
 
 
@@ -81,7 +82,9 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
     open_loop = open_loop_flutter(base)
     result = closed_loop.closed_loop_flutter(model, open_loop, q, r, design_speed_ratio)
     scenario = base.with_changes(speed_ratio=perturbation_speed_ratio)
-    open_run = simulate(scenario, make_controller("none", scenario))
+    # The linear open loop diverges without bound; 1 s shows several growing periods (Fig. 15).
+    open_scenario = scenario.with_changes(duration_s=min(scenario.duration_s, OPEN_LOOP_RUN_S))
+    open_run = simulate(open_scenario, make_controller("none", open_scenario))
     closed_run = simulate(scenario, make_controller({"name": "lqg", "q": q, "r": r}, scenario))
     fixed_run = simulate(scenario, make_controller(
         {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio}, scenario))
