@@ -8,8 +8,9 @@ RUN := PYTHONPATH=src/flutter_sim .venv/bin/python -m flutter_sim.ros_runtime
 setup:  ## venv from requirements.lock + colcon build (idempotent, ~1 s when nothing changed)
 	scripts/bootstrap
 
-demo: setup  ## the main job (until the loop exists: the smoke loop of flutter_msgs)
-	scripts/flutter smoke
+demo: setup  ## messages flowing (smoke loop), then the main job: the perturbation matrix on the ROS graph
+	scripts/flutter smoke --count 2
+	scripts/flutter scenarios
 
 PYTEST_ARGS ?= tests -q
 test: setup  ## every test, on an isolated domain (a subset: make test PYTEST_ARGS="tests/test_x.py -q")
