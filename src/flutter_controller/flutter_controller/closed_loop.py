@@ -8,12 +8,16 @@ Two closed loops at a plant speed v*:
   principle its poles are eig(A - B K) and eig(A - L C), stable wherever (A, B) is stabilisable
   and (A, C) detectable, so in practice it keeps stability over the whole scanned range.
 
-The closed-loop flutter speed is the first speed above v*_d at which any closed-loop root,
-structural or compensator, reaches Re = 0 (scan, then bisection). `flutter_sim.flutter.find_flutter`
-follows only the structural branches seeded at a low speed, where a fixed design need not be
-stable, so the closed loop uses this spectral-abscissa search; for the open loop both agree
-(tested). Limitation: an unstable window narrower than one scan step (1/39 of the range) can be
-missed.
+The closed-loop flutter speed follows the open loop's convention: scanning up from the bottom
+of the scan range (``SPEED_RANGE_RATIOS[0]`` times v*_f), the first speed at which any
+closed-loop root, structural or compensator, reaches Re = 0 (grid, then bisection to 1e-6).
+A fixed design can destabilise the wing below its design speed, so that is where its flutter
+speed then lies; a loop unstable already at the bottom has the bottom as its flutter speed
+(mode named). For the fixed design `FixedDesignStability` also tells whether the loop is stable
+at v*_d and the stable interval that contains v*_d. `flutter_sim.flutter.find_flutter` follows
+only the structural branches, so the closed loop uses this spectral-abscissa search; for the
+open loop both agree (tested). Limitation: an unstable window narrower than one scan step
+(1/(N_GRID - 1) of the range) can be missed.
 
 The compensator is designed on `lqg.control_model` (balanced ROM); every closed-loop matrix here
 couples it with the full model, the plant the simulation runs.
@@ -28,23 +32,25 @@ from flutter_sim.flutter import DOF_NAMES, root_locus
 
 from . import lqg
 
-# The scan covers [LOW, HIGH] times the open-loop flutter speed.
+# The scan covers [LOW, HIGH] times the open-loop flutter speed, on N_GRID speeds.
 SPEED_RANGE_RATIOS = (0.2, 2.5)
-DEFAULT_DESIGN_SPEED_RATIO = 1.0
+N_GRID = 60
+BISECTION_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
 class StabilityLimit:
-    """Where a closed loop loses stability.
+    """Where a closed loop loses stability along a scan of speeds.
 
     Attributes
     ----------
     speed : float or None
-        v* of the crossing; None when stable up to ``searched_up_to``.
-    searched_up_to : float
-        Top of the scanned range (v*).
+        First v* along the scan at which a root reaches Re = 0; ``scan_start`` when the loop is
+        unstable there already; None when stable over the whole scan.
+    scan_start, scan_end : float
+        The scan (v*), in scan order (a downward scan has ``scan_end < scan_start``).
     eigenvalue : complex or None
-        The crossing root (tau time).
+        The crossing root (tau time), or the least stable one at ``scan_start``.
     mode : str or None
         ``plunge``/``pitch``/``flap`` (dominant displacement of the plant part of the
         eigenvector), ``divergence (<dof>)`` for a real root, or ``compensator`` (eigenvector
@@ -52,12 +58,19 @@ class StabilityLimit:
     """
 
     speed: Optional[float]
-    searched_up_to: float
+    scan_start: float
+    scan_end: float
     eigenvalue: Optional[complex] = None
     mode: Optional[str] = None
 
+    @property
+    def unstable_at_start(self):
+        """True when the loop is unstable at the first speed of the scan."""
+        return self.speed is not None and self.speed == self.scan_start
+
     def as_dict(self):
-        return {"speed": self.speed, "searched_up_to": self.searched_up_to, "mode": self.mode,
+        return {"speed": self.speed, "scan_start": self.scan_start, "scan_end": self.scan_end,
+                "unstable_at_start": self.unstable_at_start, "mode": self.mode,
                 "eigenvalue": None if self.eigenvalue is None else [self.eigenvalue.real, self.eigenvalue.imag]}
 
 
@@ -72,6 +85,11 @@ def scheduled_closed_loop_matrix(model, v_star, q=lqg.DEFAULT_STATE_WEIGHT,
                                  r=lqg.DEFAULT_CONTROL_WEIGHT, **noise):
     """Closed-loop state matrix of the full model at v* with the compensator designed at v*."""
     return fixed_closed_loop_matrix(model, lqg.design_for_model(model, v_star, q, r, **noise), v_star)
+
+
+def spectral_abscissa(matrix):
+    """Largest real part of the eigenvalues of ``matrix``."""
+    return float(np.max(np.linalg.eigvals(matrix).real))
 
 
 def _unstable_root(matrix):
@@ -90,19 +108,20 @@ def _mode_name(eigenvalue, vector, n_plant):
     return f"divergence ({dof})" if abs(eigenvalue.imag) < 1e-6 else dof
 
 
-def stability_limit(state_matrix, v_start, v_max, n_plant, n_grid=40, rtol=1e-6, progress=False):
-    """First speed above ``v_start`` where the spectral abscissa of ``state_matrix(v)`` reaches 0.
+def stability_limit(state_matrix, v_start, v_end, n_plant, n_grid=N_GRID, rtol=BISECTION_RTOL,
+                    progress=False):
+    """First speed from ``v_start`` towards ``v_end`` where the spectral abscissa reaches 0.
 
     Parameters
     ----------
     state_matrix : callable
-        v* -> (N, N) closed-loop matrix, stable at ``v_start``, plant states first.
-    v_start, v_max : float
-        Scan range (v*).
+        v* -> (N, N) closed-loop matrix, plant states first.
+    v_start, v_end : float
+        Scan range (v*); ``v_end < v_start`` scans downwards.
     n_plant : int
         Number of plant states (the rest are compensator states), for naming the mode.
     n_grid : int
-        Scan points, linear in v*.
+        Scan points including both ends, linear in v*.
     rtol : float
         Relative width of the final bracket.
     progress : bool
@@ -111,30 +130,165 @@ def stability_limit(state_matrix, v_start, v_max, n_plant, n_grid=40, rtol=1e-6,
     Returns
     -------
     StabilityLimit
+        ``speed = v_start`` (with the least stable root) when unstable at ``v_start``.
     """
-    def abscissa(v):
-        return np.max(np.linalg.eigvals(state_matrix(v)).real)
+    def limit_at(speed):
+        eigenvalue, vector = _unstable_root(state_matrix(speed))
+        return StabilityLimit(float(speed), float(v_start), float(v_end), complex(eigenvalue),
+                              _mode_name(eigenvalue, vector, n_plant))
 
-    if abscissa(v_start) >= 0:
-        raise ValueError(f"the closed loop is not stable at the start speed v* = {v_start:g}")
-    lower = v_start
-    for v in tqdm(np.linspace(v_start, v_max, n_grid)[1:], desc="closed-loop scan", leave=False,
-                  disable=not progress):
-        if abscissa(v) >= 0:
-            upper = v
+    speeds = np.linspace(v_start, v_end, n_grid)
+    stable = None
+    for v in tqdm(speeds, desc="closed-loop scan", leave=False, disable=not progress):
+        if spectral_abscissa(state_matrix(v)) >= 0:
+            if stable is None:
+                return limit_at(v_start)
+            unstable = v
             break
-        lower = v
+        stable = v
     else:
-        return StabilityLimit(None, float(v_max))
-    while upper - lower > rtol * upper:
-        middle = 0.5 * (lower + upper)
-        if abscissa(middle) >= 0:
-            upper = middle
+        return StabilityLimit(None, float(v_start), float(v_end))
+    while abs(unstable - stable) > rtol * abs(unstable):
+        middle = 0.5 * (stable + unstable)
+        if spectral_abscissa(state_matrix(middle)) >= 0:
+            unstable = middle
         else:
-            lower = middle
-    speed = 0.5 * (lower + upper)
-    eigenvalue, vector = _unstable_root(state_matrix(speed))
-    return StabilityLimit(float(speed), float(v_max), complex(eigenvalue), _mode_name(eigenvalue, vector, n_plant))
+            stable = middle
+    return limit_at(0.5 * (stable + unstable))
+
+
+@dataclass(frozen=True)
+class StableInterval:
+    """The speed interval of a stable closed loop around a given speed.
+
+    Attributes
+    ----------
+    lower : float
+        v* where stability is lost going down, or the bottom of the scan when stable down to it.
+    upper : float or None
+        v* where stability is lost going up; None when stable up to the top of the scan.
+    lower_mode, upper_mode : str or None
+        The modes that cross there (None at the scan's ends).
+    """
+
+    lower: float
+    upper: Optional[float]
+    lower_mode: Optional[str] = None
+    upper_mode: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class FixedDesignStability:
+    """Stability over speed of the loop with a compensator designed at v*_d and held fixed.
+
+    Attributes
+    ----------
+    design_speed : float
+        v*_d.
+    flutter : StabilityLimit
+        First instability scanning up from the bottom of the scan: the closed-loop flutter speed.
+    stable_at_design : bool
+        The closed loop is stable at v*_d.
+    stable_interval : StableInterval or None
+        The stable interval containing v*_d (None when unstable at v*_d).
+    design : lqg.LQGDesign
+        The compensator.
+    """
+
+    design_speed: float
+    flutter: StabilityLimit
+    stable_at_design: bool
+    stable_interval: Optional[StableInterval]
+    design: object = None
+
+    @property
+    def stable_from_bottom(self):
+        """True when the loop is stable from the bottom of the scan up to v*_d and beyond."""
+        return self.stable_interval is not None and self.stable_interval.lower == self.flutter.scan_start
+
+    def as_dict(self):
+        interval = self.stable_interval
+        return {"design_speed": self.design_speed, "flutter": self.flutter.as_dict(),
+                "stable_at_design": self.stable_at_design, "stable_from_bottom": self.stable_from_bottom,
+                "stable_interval": None if interval is None else
+                [interval.lower, interval.upper, interval.lower_mode, interval.upper_mode]}
+
+
+def _speed_range(open_loop, speed_range_ratios):
+    return tuple(ratio * open_loop.flutter_speed for ratio in speed_range_ratios)
+
+
+def fixed_design_stability(model, design, v_design, v_low, v_high, n_grid=N_GRID, progress=False):
+    """Closed-loop flutter speed and stable interval of a fixed compensator.
+
+    Parameters
+    ----------
+    model : AeroelasticModel
+        The plant (full model).
+    design : lqg.LQGDesign
+        Compensator designed at ``v_design``.
+    v_design, v_low, v_high : float
+        Design speed and scan range (v*), ``v_low < v_design < v_high``.
+    n_grid : int
+        Scan points per search.
+    progress : bool
+
+    Returns
+    -------
+    FixedDesignStability
+    """
+    n_plant = model.n_states
+
+    def matrix(v):
+        return fixed_closed_loop_matrix(model, design, v)
+
+    flutter = stability_limit(matrix, v_low, v_high, n_plant, n_grid, progress=progress)
+    stable_at_design = spectral_abscissa(matrix(v_design)) < 0
+    if not stable_at_design:
+        interval = None
+    elif flutter.speed is None or flutter.speed > v_design:
+        interval = StableInterval(float(v_low), flutter.speed, None, flutter.mode)
+    else:
+        # Unstable somewhere below v*_d: the interval's ends are the first crossings going down
+        # and going up from v*_d.
+        below = stability_limit(matrix, v_design, v_low, n_plant, n_grid)
+        above = stability_limit(matrix, v_design, v_high, n_plant, n_grid)
+        interval = StableInterval(float(v_low) if below.speed is None else below.speed, above.speed,
+                                  below.mode, above.mode)
+    return FixedDesignStability(float(v_design), flutter, bool(stable_at_design), interval, design)
+
+
+def fixed_design_flutter(model, open_loop, design_speed_ratio=lqg.DEFAULT_DESIGN_SPEED_RATIO,
+                         q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFAULT_CONTROL_WEIGHT,
+                         speed_range_ratios=SPEED_RANGE_RATIOS, n_grid=N_GRID, progress=False, **noise):
+    """`fixed_design_stability` of the LQG designed at ``design_speed_ratio`` times v*_f.
+
+    Parameters
+    ----------
+    model : AeroelasticModel
+    open_loop : flutter_sim.flutter.FlutterResult
+        Open-loop flutter of ``model``.
+    design_speed_ratio : float
+        v*_d / v*_f, inside ``speed_range_ratios``.
+    q, r : float
+        LQR weights.
+    speed_range_ratios : (float, float)
+        Scanned range in units of v*_f.
+    n_grid : int
+    progress : bool
+    **noise
+        ``process_noise_intensity``, ``measurement_noise_intensity`` of the Kalman filter.
+
+    Returns
+    -------
+    FixedDesignStability
+    """
+    v_low, v_high = _speed_range(open_loop, speed_range_ratios)
+    v_design = design_speed_ratio * open_loop.flutter_speed
+    if not v_low < v_design < v_high:
+        raise ValueError(f"design speed ratio {design_speed_ratio} outside the scan {speed_range_ratios}")
+    design = lqg.design_for_model(model, v_design, q, r, **noise)
+    return fixed_design_stability(model, design, v_design, v_low, v_high, n_grid, progress)
 
 
 @dataclass(frozen=True)
@@ -144,20 +298,26 @@ class ClosedLoopFlutter:
     Attributes
     ----------
     open_loop : flutter_sim.flutter.FlutterResult
-    design_speed : float
-        v*_d of the fixed design.
-    fixed, scheduled : StabilityLimit
-        Stability limits above v*_d of the fixed and of the scheduled compensator.
-    fixed_lower_limit : float or None
-        For the fixed design, the highest speed below v*_d at which the closed loop is unstable
-        (None: stable over the whole scan below v*_d).
+    fixed_design : FixedDesignStability
+        The compensator designed once at v*_d and held.
+    scheduled : StabilityLimit
+        First instability, scanning up from the bottom, of the compensator redesigned at every
+        speed.
     """
 
     open_loop: object
-    design_speed: float
-    fixed: StabilityLimit
+    fixed_design: FixedDesignStability
     scheduled: StabilityLimit
-    fixed_lower_limit: Optional[float]
+
+    @property
+    def design_speed(self):
+        """v*_d of the fixed design."""
+        return self.fixed_design.design_speed
+
+    @property
+    def fixed(self):
+        """`StabilityLimit` of the fixed design (its closed-loop flutter speed)."""
+        return self.fixed_design.flutter
 
     @staticmethod
     def _increase(limit, v_open):
@@ -165,7 +325,8 @@ class ClosedLoopFlutter:
 
     @property
     def increase_percent_fixed(self):
-        """(v*_fc / v*_f - 1) 100, None if no loss of stability was found."""
+        """(v*_fc / v*_f - 1) 100, None if no loss of stability was found (negative when the
+        fixed design destabilises the wing below the open-loop flutter speed)."""
         return self._increase(self.fixed, self.open_loop.flutter_speed)
 
     @property
@@ -174,8 +335,8 @@ class ClosedLoopFlutter:
 
 
 def closed_loop_flutter(model, open_loop, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFAULT_CONTROL_WEIGHT,
-                        design_speed_ratio=DEFAULT_DESIGN_SPEED_RATIO, speed_range_ratios=SPEED_RANGE_RATIOS,
-                        n_grid=40, progress=False, **noise):
+                        design_speed_ratio=lqg.DEFAULT_DESIGN_SPEED_RATIO, speed_range_ratios=SPEED_RANGE_RATIOS,
+                        n_grid=N_GRID, progress=False, **noise):
     """Closed-loop flutter for a fixed and a scheduled LQG compensator.
 
     Parameters
@@ -186,8 +347,7 @@ def closed_loop_flutter(model, open_loop, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFA
     q, r : float
         LQR weights.
     design_speed_ratio : float
-        v*_d / v*_f of the fixed design (default 1.0: designed where suppression becomes
-        necessary).
+        v*_d / v*_f of the fixed design (default `lqg.DEFAULT_DESIGN_SPEED_RATIO`).
     speed_range_ratios : (float, float)
         Scanned range in units of v*_f.
     n_grid : int
@@ -200,28 +360,15 @@ def closed_loop_flutter(model, open_loop, q=lqg.DEFAULT_STATE_WEIGHT, r=lqg.DEFA
     -------
     ClosedLoopFlutter
     """
-    v_f = open_loop.flutter_speed
-    v_low, v_high = (ratio * v_f for ratio in speed_range_ratios)
-    v_design = design_speed_ratio * v_f
-    if not v_low < v_design < v_high:
-        raise ValueError(f"design speed ratio {design_speed_ratio} outside the scan {speed_range_ratios}")
-    design = lqg.design_for_model(model, v_design, q, r, **noise)
-    n_plant = model.n_states
-
-    def fixed_matrix(v):
-        return fixed_closed_loop_matrix(model, design, v)
+    fixed = fixed_design_flutter(model, open_loop, design_speed_ratio, q, r, speed_range_ratios, n_grid,
+                                 progress, **noise)
+    v_low, v_high = _speed_range(open_loop, speed_range_ratios)
 
     def scheduled_matrix(v):
         return scheduled_closed_loop_matrix(model, v, q, r, **noise)
 
-    fixed = stability_limit(fixed_matrix, v_design, v_high, n_plant, n_grid, progress=progress)
-    scheduled = stability_limit(scheduled_matrix, v_design, v_high, n_plant, n_grid, progress=progress)
-    # Below the design speed the fixed design need not be stable: scan downwards, by mirroring
-    # the speed about v*_d.
-    below = stability_limit(lambda u: fixed_matrix(2 * v_design - u), v_design,
-                            2 * v_design - v_low, n_plant, n_grid)
-    lower = None if below.speed is None else float(2 * v_design - below.speed)
-    return ClosedLoopFlutter(open_loop, float(v_design), fixed, scheduled, lower)
+    scheduled = stability_limit(scheduled_matrix, v_low, v_high, model.n_states, n_grid, progress=progress)
+    return ClosedLoopFlutter(open_loop, fixed, scheduled)
 
 
 def closed_loop_roots(model, design, v_grid):

@@ -44,11 +44,24 @@ from flutter_sim.rom import bilinear_to_continuous
 
 DEFAULT_STATE_WEIGHT = 10.0
 DEFAULT_CONTROL_WEIGHT = 1.0
-# The paper gives no noise intensities (per unit tau here). With these the fastest estimator
-# poles of karpel1981 sit near -80 per tau (dtau = 0.1 at 1 kHz); the closed-loop flutter speeds
-# change by < 0.5 % when V varies 100-fold.
-DEFAULT_PROCESS_NOISE_INTENSITY = 1.0
-DEFAULT_MEASUREMENT_NOISE_INTENSITY = 1e-2
+# Design speed and Kalman noise intensities: robustness choices for OUR model (the paper gives
+# neither), not tuned toward the paper's numbers. A compensator designed at one speed and held
+# must keep the wing stable from low speed up to above the speed it has to hold, the
+# perturbation speed 1.05 v*_f, so it is designed there. The noise intensities (per unit tau;
+# W on every state of the design model, V on each of h/b, alpha, beta) set how much the filter
+# trusts the model at v*_d: a light W and a heavy V give a slow, model-trusting estimator that
+# tolerates the speed mismatch of a fixed design. Measured on karpel1981, Mach 0, scan
+# 0.2..2 v*_f, first instability / v*_f (plain, morph2, morph3, morph4):
+#   W = 1, V = 1e-2, design 1.0:     unstable already at 0.76-0.92 v*_f (low-speed loss);
+#   W = 1e-2, V = 1, design 1.05:    1.10, 1.12, 1.12, 1.14 (stable from 0.2 v*_f up);
+#   W = 1e-3, V = 1, design 1.05:    1.08, 1.10, 1.10, 1.12;
+#   W = 3e-2, V = 1, design 1.05:    0.86, 0.84, 0.80, 0.80 (low-speed loss);
+#   W = 1e-2, V = 1, design 1.1:     1.16, 1.20, 1.22, morph4 unstable at 0.2 v*_f;
+#   W = 1e-2, V = 1, design 1.15:    morph3 and morph4 unstable at 0.2 v*_f.
+# `flutter report` recomputes this sensitivity table.
+DEFAULT_DESIGN_SPEED_RATIO = 1.05
+DEFAULT_PROCESS_NOISE_INTENSITY = 1e-2
+DEFAULT_MEASUREMENT_NOISE_INTENSITY = 1.0
 
 
 # Balancing: drop states below this fraction of the largest Hankel singular value, and sum

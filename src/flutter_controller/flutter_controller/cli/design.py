@@ -1,11 +1,13 @@
 """``flutter design``: LQG design, closed-loop flutter (fixed and scheduled), pitch-rate perturbation.
 
-Per flap kind: the open-loop flutter speed, the closed-loop flutter speed of the compensator
-designed once at ``--design-speed-ratio`` times the open-loop flutter speed and held fixed, and
-of one redesigned at every speed (the upper bound; null when it stays stable over the whole
-scan, whose top is reported), the increases in percent, and the response to an initial
-pitch-rate perturbation above the open-loop flutter speed (paper Fig. 15/16): open loop, the
-sampled-data compensator designed at that speed, and the fixed design, at the plant rate.
+Per flap kind: the open-loop flutter speed; the closed-loop flutter speed of the compensator
+designed once at ``--design-speed-ratio`` times the open-loop flutter speed and held fixed (the
+first instability scanning up from the bottom of the scan, as for the open loop), whether that
+loop is stable at its design speed and the stable interval around it; the same for one
+redesigned at every speed (the upper bound; null when it stays stable over the whole scan,
+whose ends are reported); the increases in percent; and the response of the fixed design to an
+initial pitch-rate perturbation above the open-loop flutter speed (paper Fig. 15/16), open and
+closed loop at the plant rate.
 """
 import json
 import math
@@ -16,7 +18,7 @@ from tqdm import tqdm
 
 from flutter_sim import flaps
 from flutter_sim.errors import InputError
-from flutter_sim.scenario import Scenario, open_loop_flutter, scenario_model
+from flutter_sim.scenario import DEFAULT_SPEED_RATIO, Scenario, open_loop_flutter, scenario_model
 
 from .. import closed_loop, lqg
 from ..builtin import make_controller
@@ -34,15 +36,47 @@ def add_scenario_source_arguments(parser):
     parser.add_argument("--mach", type=float, default=0.0, help="Mach number (default 0)")
 
 
+def add_design_arguments(parser):
+    """--q, --r, --design-speed-ratio and the Kalman noise intensities, shared by design and report."""
+    parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT,
+                        help=f"state weight, Q = q E (default {lqg.DEFAULT_STATE_WEIGHT:g})")
+    parser.add_argument("--r", type=float, default=lqg.DEFAULT_CONTROL_WEIGHT,
+                        help=f"control weight R (default {lqg.DEFAULT_CONTROL_WEIGHT:g})")
+    parser.add_argument("--design-speed-ratio", type=float, default=lqg.DEFAULT_DESIGN_SPEED_RATIO,
+                        help="fixed design at this ratio times the open-loop flutter speed "
+                             f"(default {lqg.DEFAULT_DESIGN_SPEED_RATIO:g})")
+    parser.add_argument("--kalman-process-noise", type=float, default=lqg.DEFAULT_PROCESS_NOISE_INTENSITY,
+                        metavar="W", help="Kalman-filter process-noise intensity on every design state, "
+                                          f"per unit tau (default {lqg.DEFAULT_PROCESS_NOISE_INTENSITY:g})")
+    parser.add_argument("--kalman-measurement-noise", type=float, default=lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY,
+                        metavar="V", help="Kalman-filter measurement-noise intensity per output, per unit tau "
+                                          f"(default {lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY:g})")
+
+
+def check_design_arguments(args):
+    """One-line errors for non-positive or non-finite design options."""
+    for value, option in ((args.q, "--q"), (args.r, "--r"), (args.design_speed_ratio, "--design-speed-ratio"),
+                          (args.kalman_process_noise, "--kalman-process-noise"),
+                          (args.kalman_measurement_noise, "--kalman-measurement-noise")):
+        _check_positive(value, option)
+    low, high = closed_loop.SPEED_RANGE_RATIOS
+    if not low < args.design_speed_ratio < high:
+        raise InputError(f"--design-speed-ratio must lie in ({low}, {high}), got {args.design_speed_ratio}")
+
+
+def noise_options(args):
+    """Kalman noise keyword arguments of `lqg.design_for_model` from the parsed options."""
+    return {"process_noise_intensity": args.kalman_process_noise,
+            "measurement_noise_intensity": args.kalman_measurement_noise}
+
+
 def add_arguments(parser):
     add_scenario_source_arguments(parser)
     parser.add_argument("--flap", default="all", help=f"flap kind ({', '.join(flaps.FLAP_KINDS)}) or all (default)")
-    parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT, help="state weight, Q = q E (default 10)")
-    parser.add_argument("--r", type=float, default=lqg.DEFAULT_CONTROL_WEIGHT, help="control weight R (default 1)")
-    parser.add_argument("--design-speed-ratio", type=float, default=closed_loop.DEFAULT_DESIGN_SPEED_RATIO,
-                        help="fixed design at this ratio times the open-loop flutter speed (default 1.0)")
-    parser.add_argument("--perturbation-speed-ratio", type=float, default=1.05,
-                        help="speed of the pitch-rate perturbation run, ratio to the open-loop flutter speed (default 1.05)")
+    add_design_arguments(parser)
+    parser.add_argument("--perturbation-speed-ratio", type=float, default=DEFAULT_SPEED_RATIO,
+                        help="speed of the pitch-rate perturbation run, ratio to the open-loop flutter speed "
+                             f"(default {DEFAULT_SPEED_RATIO:g})")
     parser.add_argument("--pitch-rate", type=float, default=5.0, metavar="DEG_S",
                         help="initial pitch-rate perturbation (default 5 deg/s)")
     parser.add_argument("--duration", type=float, default=3.0, metavar="S", help="perturbation run length (default 3 s)")
@@ -55,7 +89,7 @@ def _check_positive(value, option):
         raise InputError(f"{option} must be a positive number, got {value}")
 
 
-def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_dir=None):
+def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_dir=None, **noise):
     """Closed-loop flutter and perturbation summary of one flap configuration.
 
     Parameters
@@ -69,51 +103,49 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
     plot_dir : str, optional
         Directory for ``root_locus_<flap>.png``, ``perturbation_open_<flap>.png`` (paper Fig. 15)
         and ``perturbation_closed_<flap>.png`` (Fig. 16).
+    **noise
+        Kalman ``process_noise_intensity``, ``measurement_noise_intensity`` (default lqg's).
 
     Returns
     -------
     dict
         JSON-ready summary (speeds in v*).
     """
-    low, high = closed_loop.SPEED_RANGE_RATIOS
-    if not low < design_speed_ratio < high:
-        raise InputError(f"--design-speed-ratio must lie in ({low}, {high}), got {design_speed_ratio}")
     model = scenario_model(base)
     open_loop = open_loop_flutter(base)
-    result = closed_loop.closed_loop_flutter(model, open_loop, q, r, design_speed_ratio)
+    result = closed_loop.closed_loop_flutter(model, open_loop, q, r, design_speed_ratio, **noise)
+    fixed = result.fixed_design
     scenario = base.with_changes(speed_ratio=perturbation_speed_ratio)
     # The linear open loop diverges without bound; 1 s shows several growing periods (Fig. 15).
     open_scenario = scenario.with_changes(duration_s=min(scenario.duration_s, OPEN_LOOP_RUN_S))
     open_run = simulate(open_scenario, make_controller("none", open_scenario))
-    closed_run = simulate(scenario, make_controller({"name": "lqg", "q": q, "r": r}, scenario))
-    fixed_run = simulate(scenario, make_controller(
-        {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio}, scenario))
+    closed_run = simulate(scenario, make_controller(
+        {"name": "lqg", "q": q, "r": r, "design_speed_ratio": design_speed_ratio, **noise}, scenario))
     open_metrics, closed_metrics = open_run.metrics(), closed_run.metrics()
-    fixed_metrics = fixed_run.metrics()
-    design = lqg.design_for_model(model, result.design_speed, q, r)
-    compensator_poles = np.linalg.eigvals(design.compensator_matrices()[0])
+    compensator_poles = np.linalg.eigvals(fixed.design.compensator_matrices()[0])
     # How far the weights can move the regulator: least-damped pole of A - B K at the
     # perturbation speed for r and for r / 100 (cheaper control).
     least_damped = []
     for weight in (r, r / 100.0):
-        at_speed = lqg.design_for_model(model, closed_run.v_star, q, weight)
+        at_speed = lqg.design_for_model(model, closed_run.v_star, q, weight, **noise)
         poles = np.linalg.eigvals(at_speed.A - at_speed.B @ at_speed.lqr_gain)
         pole = poles[np.argmax(poles.real)]
         least_damped.append([float(pole.real), float(abs(pole.imag))])
     if plot_dir is not None:
+        low, high = closed_loop.SPEED_RANGE_RATIOS
         v_grid = open_loop.flutter_speed * np.linspace(low, min(high, 2.0), 60)
         closed_loop.plot_closed_loop_root_locus(
-            model, design, v_grid, os.path.join(plot_dir, f"root_locus_{base.flap}.png"),
+            model, fixed.design, v_grid, os.path.join(plot_dir, f"root_locus_{base.flap}.png"),
             title=f"{base.flap} flap, Mach {base.mach:g}: open loop vs fixed LQG (q={q:g}, r={r:g})",
             result=result)
         title = (f"{base.flap} flap, v* = {open_run.v_star:.4f} ({perturbation_speed_ratio:g} v*_f), "
                  f"pitch rate {base.pitch_rate_deg_s:g} deg/s")
         plot_responses([open_run], os.path.join(plot_dir, f"perturbation_open_{base.flap}.png"),
                        title=title + ", open loop", labels=["open loop"])
-        plot_responses([closed_run, fixed_run], os.path.join(plot_dir, f"perturbation_closed_{base.flap}.png"),
-                       labels=["lqg designed at this speed",
-                               f"lqg fixed, designed at v* = {result.design_speed:.4f}"],
+        plot_responses([closed_run], os.path.join(plot_dir, f"perturbation_closed_{base.flap}.png"),
+                       labels=[f"lqg fixed, designed at v* = {result.design_speed:.4f}"],
                        title=title + ", closed loop")
+    interval = fixed.stable_interval
     return {
         "flap": base.flap,
         "open_loop_flutter_speed": open_loop.flutter_speed,
@@ -121,9 +153,14 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
         "design_speed": result.design_speed,
         "closed_loop_flutter_speed_fixed": result.fixed.speed,
         "closed_loop_mode_fixed": result.fixed.mode,
-        "fixed_unstable_below": result.fixed_lower_limit,
+        "fixed_unstable_at_scan_bottom": result.fixed.unstable_at_start,
+        "fixed_stable_at_design_speed": fixed.stable_at_design,
+        "fixed_stable_interval": None if interval is None else [interval.lower, interval.upper],
+        "fixed_stable_from_scan_bottom": fixed.stable_from_bottom,
         "closed_loop_flutter_speed_scheduled": result.scheduled.speed,
-        "scan_top_speed": result.scheduled.searched_up_to,
+        "closed_loop_mode_scheduled": result.scheduled.mode,
+        "scan_bottom_speed": result.fixed.scan_start,
+        "scan_top_speed": result.fixed.scan_end,
         "increase_percent_fixed": result.increase_percent_fixed,
         "increase_percent_scheduled": result.increase_percent_scheduled,
         "compensator_max_real_part": float(compensator_poles.real.max()),
@@ -133,6 +170,7 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
             "speed": closed_run.v_star,
             "speed_ratio": perturbation_speed_ratio,
             "pitch_rate_deg_s": base.pitch_rate_deg_s,
+            "controller": "lqg, fixed design",
             "max_flap_deg": closed_metrics.max_flap_deg,
             "max_flap_command_deg": closed_metrics.max_flap_command_deg,
             "settling_time_s": closed_metrics.settling_time_s,
@@ -141,15 +179,28 @@ def design_flap(base, q, r, design_speed_ratio, perturbation_speed_ratio, plot_d
             "open_loop_peak_pitch_deg": open_metrics.peak_pitch_deg,
             "closed_loop_peak_pitch_deg": closed_metrics.peak_pitch_deg,
             "closed_loop_peak_plunge": closed_metrics.peak_plunge,
-            "fixed_design_max_flap_deg": fixed_metrics.max_flap_deg,
-            "fixed_design_settling_time_s": fixed_metrics.settling_time_s,
-            "fixed_design_growth_rate": fixed_metrics.growth_rate_per_s,
         },
     }
 
 
 def _fmt(value, spec=".4f"):
     return "none found" if value is None else format(value, spec)
+
+
+def describe_fixed_stability(res):
+    """One line on where the fixed design is stable, from a `design_flap` summary."""
+    if res["fixed_unstable_at_scan_bottom"]:
+        head = (f"UNSTABLE already at the scan bottom v* = {res['scan_bottom_speed']:.4f} "
+                f"({res['closed_loop_mode_fixed']})")
+    else:
+        head = f"stable from the scan bottom v* = {res['scan_bottom_speed']:.4f} up to the flutter speed"
+    interval = res["fixed_stable_interval"]
+    if interval is None:
+        return head + f"; UNSTABLE at its design speed {res['design_speed']:.4f}"
+    if res["fixed_stable_from_scan_bottom"]:
+        return head
+    upper = "the scan top" if interval[1] is None else f"{interval[1]:.4f}"
+    return head + f"; stable interval around the design speed: {interval[0]:.4f} .. {upper}"
 
 
 def format_table(results):
@@ -165,22 +216,20 @@ def format_table(results):
             f"  open_loop_flutter_speed           {res['open_loop_flutter_speed']:.4f} ({res['open_loop_unstable_mode']} mode)",
             f"  design_speed                      {res['design_speed']:.4f}",
             f"  closed_loop_flutter_speed_fixed   {_fmt(res['closed_loop_flutter_speed_fixed'])}"
-            f"  (+{_fmt(res['increase_percent_fixed'], '.1f')} %, {res['closed_loop_mode_fixed']})",
+            f"  ({_fmt(res['increase_percent_fixed'], '+.1f')} %, {res['closed_loop_mode_fixed']})",
+            f"  fixed design                      {describe_fixed_stability(res)}",
             f"  closed_loop_flutter_speed_scheduled {scheduled}"
-            + ("" if res["increase_percent_scheduled"] is None else f"  (+{res['increase_percent_scheduled']:.1f} %)"),
+            + ("" if res["increase_percent_scheduled"] is None else f"  ({res['increase_percent_scheduled']:+.1f} %)"),
         ]
-        if res["fixed_unstable_below"] is not None:
-            lines.append(f"  fixed design also unstable at v* <= {res['fixed_unstable_below']:.4f}")
         settle = "not settled" if p["settling_time_s"] is None else f"{p['settling_time_s']:.3f} s"
-        lines.append(f"  perturbation at v* {p['speed']:.4f}: max |beta| {p['max_flap_deg']:.2f} deg, "
+        lines.append(f"  perturbation at v* {p['speed']:.4f} (fixed design): max |beta| {p['max_flap_deg']:.2f} deg, "
                      f"settling {settle}, open-loop growth {_fmt(p['open_loop_growth_rate'], '.2f')} 1/s")
     return "\n".join(lines)
 
 
 def run(args):
-    for value, option in ((args.q, "--q"), (args.r, "--r"), (args.design_speed_ratio, "--design-speed-ratio"),
-                          (args.perturbation_speed_ratio, "--perturbation-speed-ratio"),
-                          (args.duration, "--duration")):
+    check_design_arguments(args)
+    for value, option in ((args.perturbation_speed_ratio, "--perturbation-speed-ratio"), (args.duration, "--duration")):
         _check_positive(value, option)
     kinds = flaps.resolve_flap_kinds(args.flap)
     if args.plot is not None:
@@ -194,8 +243,10 @@ def run(args):
             "preset": args.preset, "params_file": args.params, "flap": kind, "mach": args.mach,
             "pitch_rate_deg_s": args.pitch_rate, "duration_s": args.duration}, source="options")
         results.append(design_flap(base, args.q, args.r, args.design_speed_ratio,
-                                   args.perturbation_speed_ratio, args.plot))
+                                   args.perturbation_speed_ratio, args.plot, **noise_options(args)))
     summary = {"mach": args.mach, "q": args.q, "r": args.r, "design_speed_ratio": args.design_speed_ratio,
+               "kalman_process_noise": args.kalman_process_noise,
+               "kalman_measurement_noise": args.kalman_measurement_noise,
                "flaps": {res["flap"]: res for res in results}}
     if args.json:
         print(json.dumps(summary, indent=2))
