@@ -50,14 +50,17 @@ DEFAULT_CONTROL_WEIGHT = 1.0
 # perturbation speed 1.05 v*_f, so it is designed there. The noise intensities (per unit tau;
 # W on every state of the design model, V on each of h/b, alpha, beta) set how much the filter
 # trusts the model at v*_d: a light W and a heavy V give a slow, model-trusting estimator that
-# tolerates the speed mismatch of a fixed design. Measured on karpel1981, Mach 0, scan
-# 0.2..2 v*_f, first instability / v*_f (plain, morph2, morph3, morph4):
-#   W = 1, V = 1e-2, design 1.0:     unstable already at 0.76-0.92 v*_f (low-speed loss);
-#   W = 1e-2, V = 1, design 1.05:    1.10, 1.12, 1.12, 1.14 (stable from 0.2 v*_f up);
-#   W = 1e-3, V = 1, design 1.05:    1.08, 1.10, 1.10, 1.12;
-#   W = 3e-2, V = 1, design 1.05:    0.86, 0.84, 0.80, 0.80 (low-speed loss);
-#   W = 1e-2, V = 1, design 1.1:     1.16, 1.20, 1.22, morph4 unstable at 0.2 v*_f;
-#   W = 1e-2, V = 1, design 1.15:    morph3 and morph4 unstable at 0.2 v*_f.
+# tolerates the speed mismatch of a fixed design. Measured on karpel1981, Mach 0, closed-loop
+# flutter speed of the fixed design (first instability scanning up from 0.2 v*_f, `closed_loop`)
+# / v*_f for plain, morph2, morph3, morph4:
+#   W = 1, V = 1e-2, design 1.0 (the former defaults): 0.74, 0.73, 0.71, 0.69 (low-speed loss);
+#   W = 1e-2, V = 1, design 1.05 (these defaults):     1.087, 1.102, 1.113, 1.121 (stable from 0.2 up);
+#   W = 1e-3, V = 1, design 1.05:                      1.074, 1.090, 1.100, 1.106;
+#   W = 3e-2, V = 1, design 1.05:                      0.86, 0.83, 0.80, 0.79 (low-speed loss);
+#   W = 1e-2, V = 1, design 1.0:                       1.035, 1.040, 1.047, 1.052;
+#   W = 1e-2, V = 1, design 1.1:                       1.150, 1.183, 1.209, morph4 unstable at 0.2;
+#   W = 1e-2, V = 1, design 1.15:                      1.221, 1.288, morph3/morph4 unstable at 0.2.
+# A higher design speed buys more, until the design no longer holds at low speed.
 # `flutter report` recomputes this sensitivity table.
 DEFAULT_DESIGN_SPEED_RATIO = 1.05
 DEFAULT_PROCESS_NOISE_INTENSITY = 1e-2

@@ -14,10 +14,12 @@ from tqdm import tqdm
 from flutter_sim import flaps
 from flutter_sim.errors import InputError
 from flutter_sim.report import write_open_loop_report
-from flutter_sim.scenario import Scenario, scenario_parameters
+from flutter_sim.scenario import (DEFAULT_SPEED_RATIO, Scenario, open_loop_flutter, scenario_model,
+                                   scenario_parameters)
 
-from .. import closed_loop, lqg
-from .design import add_scenario_source_arguments, design_flap
+from .. import closed_loop
+from .design import (add_design_arguments, add_scenario_source_arguments, check_design_arguments, describe_fixed_stability,
+                     design_flap, noise_options)
 
 HELP = "write the report (open loop, then closed loop: the paper's claims next to ours)"
 
@@ -37,10 +39,7 @@ def add_arguments(parser):
     parser.set_defaults(mach=0.5)
     parser.add_argument("--output", "-o", default="report", metavar="DIR",
                         help="report directory (default ./report)")
-    parser.add_argument("--q", type=float, default=lqg.DEFAULT_STATE_WEIGHT, help="state weight (default 10)")
-    parser.add_argument("--r", type=float, default=lqg.DEFAULT_CONTROL_WEIGHT, help="control weight (default 1)")
-    parser.add_argument("--design-speed-ratio", type=float, default=closed_loop.DEFAULT_DESIGN_SPEED_RATIO,
-                        help="fixed LQG design speed / open-loop flutter speed (default 1.0)")
+    add_design_arguments(parser)
 
 
 def _holds(condition):
@@ -51,7 +50,108 @@ def _speed(value, top):
     return f"stable up to the scan top {top:.4f}" if value is None else f"{value:.4f}"
 
 
-def closed_loop_section(results, q, r, design_speed_ratio, mach):
+# Fixed-design sensitivity table: design speed ratios (at the default W, V) and process-noise
+# intensities W (at the default design speed ratio and V).
+SENSITIVITY_DESIGN_SPEED_RATIOS = (1.0, 1.05, 1.1, 1.15)
+SENSITIVITY_PROCESS_NOISE = (1e-3, 1e-2, 3e-2)
+
+
+def _fixed_summary(stability, v_open):
+    """JSON-ready cell of the sensitivity table from a `closed_loop.FixedDesignStability`."""
+    speed = stability.flutter.speed
+    return {"ratio": None if speed is None else speed / v_open,
+            "unstable_at_scan_bottom": stability.flutter.unstable_at_start,
+            "stable_at_design": stability.stable_at_design,
+            "stable_from_scan_bottom": stability.stable_from_bottom}
+
+
+def fixed_design_sensitivity(scenarios, q, r, design_speed_ratio, noise, progress=True):
+    """Fixed-design closed-loop flutter speed vs design speed ratio and vs W, per flap.
+
+    Parameters
+    ----------
+    scenarios : dict
+        flap kind -> `flutter_sim.scenario.Scenario` (section, flap, Mach).
+    q, r : float
+        LQR weights.
+    design_speed_ratio : float
+        Design speed ratio of the W rows.
+    noise : dict
+        ``process_noise_intensity``, ``measurement_noise_intensity``: V of every row, W of the
+        design-speed rows.
+    progress : bool
+
+    Returns
+    -------
+    dict
+        ``{"design_speed_ratio": {ratio: {flap: cell}}, "process_noise_intensity": {W: {flap: cell}}}``,
+        cell = ``{"ratio": v*_fc / v*_f or None, "unstable_at_scan_bottom", "stable_at_design",
+        "stable_from_scan_bottom"}``.
+    """
+    cases = ([("design_speed_ratio", x, x, noise["process_noise_intensity"]) for x in SENSITIVITY_DESIGN_SPEED_RATIOS]
+             + [("process_noise_intensity", w, design_speed_ratio, w) for w in SENSITIVITY_PROCESS_NOISE])
+    table = {"design_speed_ratio": {}, "process_noise_intensity": {}}
+    computed = {}
+    with tqdm(total=len(cases) * len(scenarios), desc="fixed-design sensitivity", disable=not progress or None,
+              leave=False) as bar:
+        for axis, value, ratio, process_noise in cases:
+            row = table[axis].setdefault(value, {})
+            for kind, scenario in scenarios.items():
+                key = (kind, ratio, process_noise)
+                if key not in computed:
+                    open_loop = open_loop_flutter(scenario)
+                    stability = closed_loop.fixed_design_flutter(
+                        scenario_model(scenario), open_loop, ratio, q, r, process_noise_intensity=process_noise,
+                        measurement_noise_intensity=noise["measurement_noise_intensity"])
+                    computed[key] = _fixed_summary(stability, open_loop.flutter_speed)
+                row[kind] = computed[key]
+                bar.update()
+    return table
+
+
+def _cell(cell):
+    if cell["ratio"] is None:
+        text = "stable over the scan"
+    elif cell["unstable_at_scan_bottom"]:
+        text = f"{cell['ratio']:.3f} (unstable at the scan bottom)"
+    else:
+        text = f"{cell['ratio']:.3f}"
+    if not cell["stable_at_design"]:
+        text += ", unstable at v*_d"
+    return text
+
+
+def sensitivity_section(sensitivity, kinds, design_speed_ratio, noise):
+    """Markdown tables of `fixed_design_sensitivity` and a computed summary sentence."""
+    V = noise["measurement_noise_intensity"]
+    lines = [
+        "Sensitivity of the fixed design: its closed-loop flutter speed (first instability scanning "
+        "up from the scan bottom) in units of each flap's open-loop v*_f. A value below 1 means the "
+        "compensator destabilises the wing below its open-loop flutter speed.",
+        "",
+        f"| design speed ratio (W = {noise['process_noise_intensity']:g}, V = {V:g}) | "
+        + " | ".join(kinds) + " |",
+        "| --- |" + " --- |" * len(kinds),
+    ]
+    for ratio, row in sensitivity["design_speed_ratio"].items():
+        lines.append(f"| {ratio:g} | " + " | ".join(_cell(row[k]) for k in kinds) + " |")
+    lines += ["", f"| W (design {design_speed_ratio:g} v*_f, V = {V:g}) | " + " | ".join(kinds) + " |",
+              "| --- |" + " --- |" * len(kinds)]
+    for w, row in sensitivity["process_noise_intensity"].items():
+        lines.append(f"| {w:g} | " + " | ".join(_cell(row[k]) for k in kinds) + " |")
+    # Distinct settings (design speed ratio, W) per flap; the default appears in both tables.
+    settings = {(kind, ratio, noise["process_noise_intensity"]): cell
+                for ratio, row in sensitivity["design_speed_ratio"].items() for kind, cell in row.items()}
+    settings.update({(kind, design_speed_ratio, w): cell
+                     for w, row in sensitivity["process_noise_intensity"].items() for kind, cell in row.items()})
+    losses = [key for key, cell in settings.items() if cell["ratio"] is not None and cell["ratio"] <= 1.0]
+    lines += ["", f"{len(losses)} of the {len(settings)} settings lose stability at or below the open-loop "
+              "flutter speed" + (": " + ", ".join(f"{kind} (design {ratio:g}, W {w:g})" for kind, ratio, w in losses)
+                                 if losses else "") + ".", ""]
+    return lines
+
+
+def closed_loop_section(results, q, r, design_speed_ratio, mach, noise, sensitivity):
     """Markdown of the closed-loop comparison.
 
     Parameters
@@ -60,6 +160,10 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
         flap kind -> `design.design_flap` summary, for every flap kind.
     q, r, design_speed_ratio, mach : float
         The settings the results were computed with.
+    noise : dict
+        Kalman ``process_noise_intensity`` and ``measurement_noise_intensity`` of the results.
+    sensitivity : dict
+        `fixed_design_sensitivity` of the same flaps.
 
     Returns
     -------
@@ -71,10 +175,15 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
         "## Closed loop: LQG flutter suppression, the paper's claims next to ours",
         "",
         f"LQG with Q = {q:g} E, R = {r:g} (the paper's weights), measurements h/b, alpha, beta; "
-        f"Mach {mach:g}. *Fixed*: compensator designed once at {design_speed_ratio:g} x the "
-        "open-loop flutter speed and held; *scheduled*: redesigned at every speed (upper bound). "
-        "Perturbation runs: the sampled-data compensator at 1 kHz designed at the run's speed. "
-        "The paper's section has other structural parameters, so compare trends, not values.",
+        f"Kalman noise intensities W = {noise['process_noise_intensity']:g} (every design state), "
+        f"V = {noise['measurement_noise_intensity']:g} (each output), per unit tau (our robustness "
+        f"choice, see below); Mach {mach:g}. *Fixed*: compensator designed once at "
+        f"{design_speed_ratio:g} x the open-loop flutter speed and held; *scheduled*: redesigned at "
+        "every speed (upper bound). Closed-loop flutter speed, as for the open loop: the first "
+        "instability scanning up from the bottom of the scan "
+        f"({closed_loop.SPEED_RANGE_RATIOS[0]:g} v*_f). Perturbation runs: the fixed design, "
+        "sampled at 1 kHz. The paper's section has other structural parameters, so compare trends, "
+        "not values.",
         "",
         "| flap | open-loop v*_f | fixed v*_fc (increase) | scheduled v*_fc | paper v*_fc | "
         "max abs(beta) at 1.05 v*_f [deg] | settling [s] |",
@@ -83,8 +192,12 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
     for kind in kinds:
         res = results[kind]
         p = res["perturbation"]
-        fixed = ("none found" if res["closed_loop_flutter_speed_fixed"] is None else
-                 f"{res['closed_loop_flutter_speed_fixed']:.4f} (+{res['increase_percent_fixed']:.1f} %)")
+        if res["closed_loop_flutter_speed_fixed"] is None:
+            fixed = "none found"
+        else:
+            fixed = f"{res['closed_loop_flutter_speed_fixed']:.4f} ({res['increase_percent_fixed']:+.1f} %)"
+            if res["fixed_unstable_at_scan_bottom"]:
+                fixed += ", unstable at the scan bottom"
         settle = "not settled" if p["settling_time_s"] is None else f"{p['settling_time_s']:.3f}"
         lines.append(
             f"| {kind} | {res['open_loop_flutter_speed']:.4f} | {fixed} | "
@@ -97,20 +210,21 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
     lines.append(
         f"1. *The LQG raises the flutter speed* (paper: plain {PAPER['open_loop_plain']} -> "
         f"{PAPER['closed_loop']['plain']}, +{PAPER['increase_plain_percent']} %). Ours, fixed design: "
-        + ", ".join(f"{k} +{v:.1f} %" if v is not None else f"{k} none" for k, v in increases.items())
+        + ", ".join(f"{k} {v:+.1f} %" if v is not None else f"{k} none" for k, v in increases.items())
         + f". {_holds(all_raised).capitalize()} in sign"
         + ("" if plain["increase_percent_fixed"] is None else
-           f"; in size ours is {plain['increase_percent_fixed']:.1f} % for the plain flap vs the "
-           f"paper's {PAPER['increase_plain_percent']} % (a different section).")
+           f"; in size ours is {plain['increase_percent_fixed']:+.1f} % for the plain flap vs the "
+           f"paper's +{PAPER['increase_plain_percent']} % (a different section, and our design "
+           f"speed {design_speed_ratio:g} v*_f bounds what a fixed design holds, see the sensitivity table).")
         + " The scheduled design stays stable "
         + ("over the whole scan for every flap (as LQG theory predicts for a redesign at each speed)."
            if all(results[k]["closed_loop_flutter_speed_scheduled"] is None for k in kinds) else
            "only up to the speeds in the table."))
     fixed_speeds = [results[k]["closed_loop_flutter_speed_fixed"] for k in kinds]
     increasing = all(a is not None and b is not None and b >= a for a, b in zip(fixed_speeds, fixed_speeds[1:]))
-    morph_above = all(results[k]["closed_loop_flutter_speed_fixed"] is not None
-                      and plain["closed_loop_flutter_speed_fixed"] is not None
-                      and (results[k]["increase_percent_fixed"] > plain["increase_percent_fixed"])
+    morph_above = all(results[k]["increase_percent_fixed"] is not None
+                      and plain["increase_percent_fixed"] is not None
+                      and results[k]["increase_percent_fixed"] > plain["increase_percent_fixed"]
                       for k in kinds if k != "plain")
     lines.append(
         "2. *Morphing flaps gain more than the plain flap, and more with higher order* (paper: "
@@ -128,7 +242,7 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
     decays = all(v is not None for v in settling.values())
     lines.append(
         f"4. *The closed loop suppresses it within {PAPER['settling_s']} s* (paper Fig. 16). Ours, "
-        "5 % settling time: "
+        "5 % settling time of the fixed design: "
         + ", ".join(f"{k} {v:.3f} s" if v is not None else f"{k} not settled" for k, v in settling.items())
         + f". Decay {_holds(decays)}; within {PAPER['settling_s']} s {_holds(within)}.")
     flap_deg = {k: results[k]["perturbation"]["max_flap_deg"] for k in kinds}
@@ -146,17 +260,12 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
         "real part of the fixed compensator's poles (eig(A - B K - L C) at the design speed): "
         + ", ".join(f"{k} {v:.3g}" for k, v in compensator.items())
         + f". {_holds(all(v < 0 for v in compensator.values())).capitalize()}.")
-    lower = {k: results[k]["fixed_unstable_below"] for k in kinds}
-    if any(v is not None for v in lower.values()):
-        lines.append(
-            "7. Not in the paper: the fixed design is not stable at every lower speed. Below these "
-            "v* its closed loop is unstable: "
-            + ", ".join(f"{k} {v:.4f} ({v / results[k]['open_loop_flutter_speed']:.2f} v*_f)"
-                        for k, v in lower.items() if v is not None)
-            + "; a real controller would schedule or be designed for robustness over its speed range.")
-    else:
-        lines.append("7. Not in the paper: the fixed design keeps the closed loop stable over the whole "
-                     "scan below its design speed, for every flap.")
+    from_bottom = {k: results[k]["fixed_stable_from_scan_bottom"] for k in kinds}
+    lines.append(
+        "7. *A fixed controller keeps the wing stable at every speed below its flutter speed* (what "
+        "the paper's root loci, Fig. 14, show). Ours: "
+        + ", ".join(f"{k} {describe_fixed_stability(results[k])}" for k in kinds)
+        + f". {_holds(all(from_bottom.values())).capitalize()} for every flap.")
     poles = {k: (results[k]["regulator_least_damped_pole"], results[k]["regulator_least_damped_pole_r_over_100"])
              for k in kinds}
     insensitive = all(abs(a[0] - b[0]) < 0.1 * abs(a[0]) for a, b in poles.values())
@@ -169,7 +278,9 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
            "beta_c-to-state transfer functions (in this model several lie near the flutter "
            "frequency), so no choice of q/r gives the paper's 0.1 s here." if insensitive else
            ". Cheaper control damps it further: the settling time depends on the weights."))
-    lines += ["", "Figures: closed-loop root loci (paper Fig. 14) "
+    lines += ["", "### Design speed and noise intensities of the fixed design (our choice, not the paper's)", ""]
+    lines += sensitivity_section(sensitivity, kinds, design_speed_ratio, noise)
+    lines += ["Figures: closed-loop root loci (paper Fig. 14) "
               + ", ".join(f"`root_locus_{k}.png`" for k in kinds)
               + "; open-loop perturbation (Fig. 15) "
               + ", ".join(f"`perturbation_open_{k}.png`" for k in kinds)
@@ -182,19 +293,23 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach):
 
 
 def run(args):
+    check_design_arguments(args)
     try:
         os.makedirs(args.output, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--output: cannot create directory {args.output}: {exc.strerror}") from None
+    noise = noise_options(args)
+    scenarios = {kind: Scenario.from_mapping({"preset": args.preset, "params_file": args.params, "flap": kind,
+                                              "mach": args.mach, "duration_s": 3.0}, source="options")
+                 for kind in flaps.FLAP_KINDS}
     results = {}
     for kind in tqdm(flaps.FLAP_KINDS, desc="closed loop", unit="flap", disable=None, leave=False):
-        scenario = Scenario.from_mapping({"preset": args.preset, "params_file": args.params, "flap": kind,
-                                          "mach": args.mach, "duration_s": 3.0}, source="options")
-        results[kind] = design_flap(scenario, args.q, args.r, args.design_speed_ratio, 1.05,
-                                    plot_dir=args.output)
+        results[kind] = design_flap(scenarios[kind], args.q, args.r, args.design_speed_ratio, DEFAULT_SPEED_RATIO,
+                                    plot_dir=args.output, **noise)
+    sensitivity = fixed_design_sensitivity(scenarios, args.q, args.r, args.design_speed_ratio, noise)
     base = Scenario.from_mapping({"preset": args.preset, "params_file": args.params}, source="options")
     markdown, _ = write_open_loop_report(args.output, params=scenario_parameters(base))
-    section = closed_loop_section(results, args.q, args.r, args.design_speed_ratio, args.mach)
+    section = closed_loop_section(results, args.q, args.r, args.design_speed_ratio, args.mach, noise, sensitivity)
     path = os.path.join(args.output, "report.md")
     try:
         with open(path, "w") as handle:
