@@ -5,17 +5,19 @@
    recorder; loop time only, from the plant's summary) divided by the round trips per second of
    a bare rclpy two-process ping-pong that sends the same message types (an
    AeroelasticMeasurement out, a FlapCommand back) with the same QoS and executor. Target >= 0.7.
+   Baseline and graph alternate over ``--rounds`` rounds; the median ratio is reported.
 2. Real-time mode at 1 kHz for ``--realtime-s`` seconds (default 60): missed deadlines and the
    measurement-to-command latency p50 / p99.
 3. Recorder throughput: messages per second the recorder node writes while one publisher
    floods it with AeroelasticState messages (first to last receive time in the bag).
 
-Run: ``.venv/bin/python bench/bench_graph.py [--steps 3000] [--realtime-s 60]``; prints one
+Run: ``.venv/bin/python bench/bench_graph.py [--steps 3000] [--realtime-s 60] [--rounds 3]``; prints one
 JSON object. Uses isolated ROS domains like everything else.
 """
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -117,8 +119,7 @@ def graph_lockstep_rate(steps, bag_dir):
     from flutter_sim.scenario import Scenario
 
     scenario = Scenario(speed_ratio=1.1, duration_s=steps * 1e-3)
-    summary = run_scenario(scenario, os.path.join(bag_dir, "lockstep"), controller={"controller": "lqg"})
-    return summary
+    return run_scenario(scenario, os.path.join(bag_dir, "lockstep"), controller={"controller": "lqg"})
 
 
 def realtime_run(duration_s, bag_dir):
@@ -163,20 +164,27 @@ def main():
     parser.add_argument("--steps", type=int, default=3000, help="lock-step steps and ping-pong round trips")
     parser.add_argument("--realtime-s", type=float, default=60.0, help="real-time run length [s] (0: skip)")
     parser.add_argument("--recorder-messages", type=int, default=20000)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="alternating baseline/graph measurements; the median ratio is reported")
     args = parser.parse_args()
     results = {}
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as bag_dir:
-        baseline = ping_pong_rate(args.steps)
-        graph = graph_lockstep_rate(args.steps, bag_dir)
-        results["lockstep"] = {
-            "graph_steps_per_s": graph["steps_per_s"], "ping_pong_round_trips_per_s": baseline,
-            "ratio": graph["steps_per_s"] / baseline, "target_ratio": 0.7,
-            "graph_latency_us": graph["latency_us"], "missed_steps": graph["missed_steps"]}
+        # Baseline and graph alternate, so a change of the machine's load hits both alike.
+        rounds = []
+        for index in range(args.rounds):
+            baseline = ping_pong_rate(args.steps)
+            graph = graph_lockstep_rate(args.steps, os.path.join(bag_dir, f"round{index}"))
+            rounds.append({"graph_steps_per_s": graph["steps_per_s"], "ping_pong_round_trips_per_s": baseline,
+                           "ratio": graph["steps_per_s"] / baseline, "graph_latency_us": graph["latency_us"],
+                           "missed_steps": graph["missed_steps"]})
+        results["lockstep"] = {"median_ratio": statistics.median(r["ratio"] for r in rounds),
+                               "target_ratio": 0.7, "rounds": rounds}
         if args.realtime_s > 0:
             realtime = realtime_run(args.realtime_s, bag_dir)
             results["realtime_1khz"] = {
                 "duration_s": args.realtime_s, "steps": realtime["steps"],
                 "missed_deadlines": realtime["missed_steps"], "late_commands": realtime["late_commands"],
+                "timer_overruns": realtime["overruns"],
                 "latency_us": realtime["latency_us"], "loop_wall_s": realtime["loop_wall_s"]}
         results["recorder"] = recorder_rate(args.recorder_messages, bag_dir)
     print(json.dumps(results, indent=1))

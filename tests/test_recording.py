@@ -174,6 +174,7 @@ PUBLISHER = """
     deadline = time.monotonic() + 30
     while (pub.get_subscription_count() < 1 or state.get_subscription_count() < 1) and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(0.5)  # the counts are the writers' side; let the recorder's readers match too
     for k in range(200):
         pub.publish(AeroelasticMeasurement(step=k, pitch=float(k)))
         state.publish(AeroelasticState(step=k, structural_state=[float(k)] * 6))

@@ -36,7 +36,7 @@ def make_controller_node(args):
 
     from flutter_sim import topics
     from flutter_sim.errors import InputError
-    from flutter_sim.plant_node import LOCKSTEP, MODES, scenario_and_parameters
+    from flutter_sim.plant_node import LOCKSTEP, MODES, lean_node_options, scenario_and_parameters
 
     from .builtin import make_controller
 
@@ -45,7 +45,8 @@ def make_controller_node(args):
 
     class ControllerNode(Node):
         def __init__(self):
-            super().__init__("flutter_controller", automatically_declare_parameters_from_overrides=True)
+            super().__init__("flutter_controller", automatically_declare_parameters_from_overrides=True,
+                             **lean_node_options())
             scenario, options = scenario_and_parameters(self, CONTROLLER_DEFAULTS)
             if options["mode"] not in MODES:
                 raise InputError(f"flutter_controller: mode must be one of {', '.join(MODES)}, "

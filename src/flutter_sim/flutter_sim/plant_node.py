@@ -19,17 +19,19 @@ Modes
 A command that is not finite, or answers a step not measured yet, is rejected: the last valid
 command is held, the rejection is counted and a ``command_rejected`` event is published. A
 non-finite answer to the current step still completes it (in lock-step). An answer to a step
-already completed (missed, or answered before) is counted as late and ignored.
+already completed (missed, or answered before) is counted as late; lock-step ignores it,
+real-time applies it if it is the newest valid command received.
 
 Before step 0 the plant waits (at most ``discovery_timeout_s``) until the controller
 (``wait_for_controller``) and the recorder (``wait_for_recorder``) have matched its topics and
 the file ``wait_for_file`` exists (the launcher names the recorder's ``ready_file``, written
-once the recorder has matched every publisher, the controller's included).
+once the recorder has matched every publisher, the controller's included), then
+``start_settle_s`` more, for the far side of each match.
 
 ROS parameters: every field of :class:`flutter_sim.scenario.Scenario` (``preset``, ``flap``,
 ``speed_ratio``, ``duration_s``, ...; unset ones take the scenario defaults) and ``mode``,
 ``step_timeout_s``, ``discovery_timeout_s``, ``wait_for_controller``, ``wait_for_recorder``,
-``wait_for_file``,
+``wait_for_file``, ``start_settle_s``,
 ``summary_file`` (JSON summary written at the end: steps, missed steps, rejected commands,
 wall time, measurement-to-command latency percentiles). A YAML file in the
 ``ros__parameters`` layout is loaded with ``--ros-args --params-file FILE``.
@@ -50,10 +52,20 @@ PLANT_DEFAULTS = {
     "wait_for_controller": True,
     "wait_for_recorder": False,
     "wait_for_file": "",
+    "start_settle_s": 0.25,
     "summary_file": "",
 }
 # Parameters every rclpy node may carry.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+def lean_node_options():
+    """Keyword arguments of ``rclpy.node.Node`` for the loop's nodes: no parameter services and
+    no type-description service, so the executor's wait set holds only what the loop uses."""
+    from rclpy.parameter import Parameter
+
+    return {"start_parameter_services": False,
+            "parameter_overrides": [Parameter("start_type_description_service", value=False)]}
 
 
 def scenario_and_parameters(node, defaults):
@@ -131,8 +143,8 @@ def make_plant_node(args):
 
     class PlantNode(Node):
         def __init__(self):
-            super().__init__(
-                "flutter_plant", automatically_declare_parameters_from_overrides=True)
+            super().__init__("flutter_plant", automatically_declare_parameters_from_overrides=True,
+                             **lean_node_options())
             self.scenario, options = scenario_and_parameters(self, PLANT_DEFAULTS)
             self.mode = options["mode"]
             if self.mode not in MODES:
@@ -142,6 +154,8 @@ def make_plant_node(args):
             self.wait_for_controller = bool(options["wait_for_controller"])
             self.wait_for_recorder = bool(options["wait_for_recorder"])
             self.wait_for_file = options["wait_for_file"]
+            self.start_settle_s = float(options["start_settle_s"])
+            self.peers_ready_since = None
             self.summary_file = options["summary_file"]
 
             self.plant = build_plant(self.scenario)
@@ -166,11 +180,13 @@ def make_plant_node(args):
 
             self.k = 0                    # step whose measurement is out, awaiting its command
             self.answered = -1            # last step a command (valid or rejected) answered
-            self.command = 0.0            # last valid command [rad]
+            self.command = 0.0            # last valid command [rad] ...
+            self.command_step = -1        # ... and the step it answered
             self.missed_steps = 0
             self.rejected_commands = 0
             self.commands_received = 0
             self.late_commands = 0
+            self.overruns = 0
             self.sent_ns = [0] * self.n_steps   # wall time each measurement was published
             self.latencies_ns = []
             self.started = False
@@ -192,12 +208,20 @@ def make_plant_node(args):
                     and (not self.wait_for_file or os.path.exists(self.wait_for_file)))
 
         def wait_for_peers(self):
+            now = time.monotonic()
             if not self.peers_ready():
-                if time.monotonic() > self.discovery_deadline:
+                self.peers_ready_since = None
+                if now > self.discovery_deadline:
                     raise InputError(
                         f"flutter_plant: peers not discovered within {self.discovery_timeout_s:g} s "
                         f"(measurement readers {self.measurement_pub.get_subscription_count()}, "
                         f"command writers {self.command_sub.get_publisher_count()})")
+                return
+            # The counts are this side's view of each match; the other side (e.g. the
+            # controller's reader of the measurements) completes its half a moment later.
+            if self.peers_ready_since is None:
+                self.peers_ready_since = now
+            if now - self.peers_ready_since < self.start_settle_s:
                 return
             self.destroy_timer(self.discovery_timer)
             self.start()
@@ -212,6 +236,11 @@ def make_plant_node(args):
             if self.mode == LOCKSTEP:
                 self.loop_timer = self.create_timer(min(0.01, self.step_timeout_ns / 4e9), self.check_timeout)
             else:
+                # The timer only requests the step; the executor handles ready subscriptions
+                # before guard conditions, so every command that has arrived by the tick is
+                # taken before the step is integrated.
+                self.step_guard = self.create_guard_condition(self.realtime_step)
+                self.step_requested = False
                 self.loop_timer = self.create_timer(self.scenario.dt_s, self.realtime_tick)
 
         # -- one step ----------------------------------------------------------------------
@@ -262,17 +291,20 @@ def make_plant_node(args):
                 return
             self.commands_received += 1
             step = msg.step
-            if step <= self.answered:
-                # Late (after its step was missed) or repeated: the step is already done.
-                self.late_commands += 1
-                return
             if step > self.k:
                 self.reject(msg, f"answers step {step} not yet measured (at {self.k})")
                 return
             self.latencies_ns.append(now_ns - self.sent_ns[step])
+            if step <= self.answered:
+                # Late (its step was missed) or repeated. Real time applies the newest command
+                # it has; lock-step keeps the run deterministic and ignores it.
+                self.late_commands += 1
+                if self.mode == REALTIME and step > self.command_step and math.isfinite(msg.flap_angle):
+                    self.command, self.command_step = msg.flap_angle, step
+                return
             self.answered = step
             if math.isfinite(msg.flap_angle):
-                self.command = msg.flap_angle
+                self.command, self.command_step = msg.flap_angle, step
             else:
                 self.reject(msg, "not finite")
             if self.mode == LOCKSTEP:
@@ -299,6 +331,14 @@ def make_plant_node(args):
                                f"step={self.k} held_flap_angle={self.command!r}")
 
         def realtime_tick(self):
+            if self.step_requested:
+                self.overruns += 1  # the previous tick's step has not run yet: behind real time
+                return
+            self.step_requested = True
+            self.step_guard.trigger()
+
+        def realtime_step(self):
+            self.step_requested = False
             if self.answered < self.k:
                 self.miss_step()
             self.advance()
@@ -317,6 +357,7 @@ def make_plant_node(args):
                 "rejected_commands": self.rejected_commands,
                 "commands_received": self.commands_received,
                 "late_commands": self.late_commands,
+                "overruns": self.overruns,
                 "mode": self.mode,
                 "loop_wall_s": wall_s,
                 "steps_per_s": self.n_steps / wall_s if wall_s > 0 else None,

@@ -37,6 +37,7 @@ def make_recorder_node(args):
 
     from flutter_sim import topics
     from flutter_sim.errors import InputError
+    from flutter_sim.plant_node import lean_node_options
     from flutter_sim.recording import DEFAULT_CHUNK_BYTES, BagWriter
 
     # Expected count per topic after the end event, from the event's key=value detail.
@@ -48,7 +49,7 @@ def make_recorder_node(args):
 
     class RecorderNode(Node):
         def __init__(self):
-            super().__init__("flutter_recorder")
+            super().__init__("flutter_recorder", **lean_node_options())
             bag_dir = self.declare_parameter("bag", "").value
             custom_json = self.declare_parameter("custom_data_json", "{}").value
             chunk_bytes = self.declare_parameter("chunk_bytes", DEFAULT_CHUNK_BYTES).value
