@@ -1,21 +1,33 @@
-"""Dispatcher of ``scripts/flutter``: parses the subcommand, runs it, maps errors to exit 2."""
+"""Dispatcher of ``scripts/flutter``: parses the subcommand, runs it, maps errors to exit 2.
+
+Only the chosen subcommand's module is imported, so ``--help`` is quick and ``doctor`` works
+where numpy, ROS or another subcommand is broken.
+"""
 import argparse
 import importlib
 import sys
 
 from flutter_sim.errors import InputError
 
-# name -> module; each module has HELP, add_arguments(parser), run(args) -> int.
+# name -> (module, one-line help); each module has add_arguments(parser) and run(args) -> int.
 SUBCOMMANDS = {
-    "doctor": "flutter_controller.cli.doctor",
-    "smoke": "flutter_controller.cli.smoke",
-    "analyze": "flutter_sim.cli.analyze",
-    "report": "flutter_controller.cli.report",
-    "design": "flutter_controller.cli.design",
-    "simulate": "flutter_controller.cli.simulate",
-    "launch": "flutter_controller.cli.launch",
-    "scenarios": "flutter_controller.cli.scenarios",
-    "bag": "flutter_sim.cli.bag",
+    "doctor": ("flutter_controller.cli.doctor",
+               "check the set-up: ROS distro, RMW, key package versions, built workspace, ROS domain"),
+    "smoke": ("flutter_controller.cli.smoke",
+              "smoke loop: a publisher and a subscriber of every flutter_msgs type on an isolated domain"),
+    "analyze": ("flutter_sim.cli.analyze",
+                "open-loop flutter analysis: ROM root locus (any flap, Mach) or exact-Theodorsen p-k"),
+    "design": ("flutter_controller.cli.design",
+               "LQG compensator per flap: closed-loop flutter speed and perturbation response"),
+    "simulate": ("flutter_controller.cli.simulate",
+                 "offline closed-loop time simulation of one scenario (pitch-rate perturbation)"),
+    "report": ("flutter_controller.cli.report",
+               "write the report (open loop, then closed loop: the paper's claims next to ours)"),
+    "launch": ("flutter_controller.cli.launch",
+               "run one scenario on the ROS 2 graph (plant, controller, recorder processes)"),
+    "scenarios": ("flutter_controller.cli.scenarios",
+                  "run the pitch-rate perturbation matrix (4 flaps x open/closed loop) on the ROS 2 graph"),
+    "bag": ("flutter_sim.cli.bag", "inspect recorded bags: info, metrics, plot, export, compare"),
 }
 
 
@@ -26,21 +38,8 @@ class OneLineErrorParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _available_subcommands():
-    """Subcommand modules that exist in this checkout, imported lazily."""
-    found = {}
-    for name, module_name in SUBCOMMANDS.items():
-        try:
-            found[name] = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            # Only a missing subcommand module is skipped; a missing dependency inside an
-            # existing module is a real error and must surface.
-            if exc.name != module_name:
-                raise
-    return found
-
-
-def build_parser(modules):
+def build_parser(command=None):
+    """The CLI parser; only ``command``'s arguments are added (its module is imported)."""
     parser = OneLineErrorParser(
         prog="flutter",
         description="Active flutter suppression of a wing section with plain or morphing "
@@ -48,18 +47,20 @@ def build_parser(modules):
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
     sub.required = True
-    for name, module in modules.items():
-        sub_parser = sub.add_parser(name, help=module.HELP, description=module.HELP)
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
         sub_parser.prog = f"flutter {name}"
-        module.add_arguments(sub_parser)
-        sub_parser.set_defaults(_run=module.run)
+        if name == command:
+            module = importlib.import_module(module_name)
+            module.add_arguments(sub_parser)
+            sub_parser.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv=None):
-    modules = _available_subcommands()
-    parser = build_parser(modules)
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((arg for arg in argv[:1] if arg in SUBCOMMANDS), None)
+    args = build_parser(command).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except InputError as exc:
