@@ -76,7 +76,7 @@ def main():
     print(f"model: {model.n_states} states, control model {n}; best of {args.repeat}")
     print(f"balanced control model (once)     {t_balance * 1e3:8.2f} ms  = {t_balance / t_lqr:6.1f} x one control.lqr ({t_lqr * 1e3:.2f} ms)")
     print(f"design (LQR + Kalman + discrete)  {t_design * 1e3:8.2f} ms  = {t_design / t_lqr:6.1f} x one control.lqr ({t_lqr * 1e3:.2f} ms)")
-    print(f"closed-loop flutter (2 scans)     {t_sweep * 1e3:8.1f} ms  = {t_sweep / t_design:6.1f} x one design")
+    print(f"closed-loop flutter (fixed+sched) {t_sweep * 1e3:8.1f} ms  = {t_sweep / t_design:6.1f} x one design")
     print(f"1 s simulation at 1 kHz           {t_sim * 1e3:8.1f} ms  = {t_sim / t_bare:6.2f} x the bare numpy loop ({t_bare * 1e3:.1f} ms)")
 
 

@@ -29,6 +29,12 @@ def test_design_json_reports_closed_loop_above_open_loop_for_every_flap(design_a
         # Scheduled: null means stable over the whole scan, whose top lies above the fixed limit.
         assert (scheduled if scheduled is not None else res["scan_top_speed"]) >= fixed, flap
         assert res["increase_percent_fixed"] == pytest.approx(100 * (fixed / v_open - 1))
+        # The default fixed design holds from the bottom of the scan up to its flutter speed.
+        assert res["design_speed"] == pytest.approx(1.05 * v_open)
+        assert res["fixed_stable_at_design_speed"] and res["fixed_stable_from_scan_bottom"], flap
+        assert not res["fixed_unstable_at_scan_bottom"]
+        assert res["fixed_stable_interval"][0] == res["scan_bottom_speed"] == pytest.approx(0.2 * v_open)
+        assert res["fixed_stable_interval"][1] == fixed
         p = res["perturbation"]
         assert p["speed"] == pytest.approx(1.05 * v_open)
         assert p["open_loop_growth_rate"] > 0 and p["closed_loop_growth_rate"] < 0
@@ -56,6 +62,8 @@ def test_simulate_json_and_csv(tmp_path, capsys):
     (["design", "--r", "0"], "--r must be a positive number"),
     (["design", "--flap", "morph7"], "morph7"),
     (["design", "--design-speed-ratio", "5"], "--design-speed-ratio must lie in"),
+    (["design", "--kalman-measurement-noise", "0"], "--kalman-measurement-noise must be a positive number"),
+    (["report", "--kalman-process-noise", "-1"], "--kalman-process-noise must be a positive number"),
     (["design", "--duration", "nan"], "--duration"),
     (["design", "--preset", "nope"], "nope"),
     (["simulate", "--controller", "pid"], "unknown controller 'pid'"),
@@ -74,24 +82,46 @@ def test_bad_options_give_one_line_and_exit_2(argv, message, capsys):
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
 
 
+def sensitivity_table(ratios):
+    """A `fixed_design_sensitivity`-shaped table: ratios[(axis, value)] -> v*_fc / v*_f, every flap."""
+    cell = {"unstable_at_scan_bottom": False, "stable_at_design": True, "stable_from_scan_bottom": True}
+    table = {"design_speed_ratio": {}, "process_noise_intensity": {}}
+    for (axis, value), ratio in ratios.items():
+        table[axis][value] = {k: dict(cell, ratio=ratio) for k in ("plain", "morph2", "morph3", "morph4")}
+    return table
+
+
 def test_report_section_verdicts_follow_the_numbers(design_all):
     import copy
     from flutter_controller.cli.report import closed_loop_section
     _, summary, _ = design_all
     results = summary["flaps"]
-    text = closed_loop_section(results, 10.0, 1.0, 1.0, 0.0)
+    noise = {"process_noise_intensity": 1e-2, "measurement_noise_intensity": 1.0}
+    table = sensitivity_table({("design_speed_ratio", 1.05): 1.1, ("design_speed_ratio", 1.15): 1.3,
+                               ("process_noise_intensity", 1e-2): 1.1, ("process_noise_intensity", 3e-2): 0.8})
+    text = closed_loop_section(results, 10.0, 1.0, 1.05, 0.0, noise, table)
     for kind, res in results.items():
         assert f"| {kind} | {res['open_loop_flutter_speed']:.4f} |" in text
     point3 = next(line for line in text.splitlines() if line.startswith("3."))
     assert point3.endswith("Holds.")
-    # The verdicts are computed: a growing closed loop or a slower morphing flap flips them.
+    point7 = next(line for line in text.splitlines() if line.startswith("7."))
+    assert point7.endswith("Holds for every flap.")
+    assert "| 0.03 | 0.800 | 0.800 | 0.800 | 0.800 |" in text
+    # 3 distinct settings per flap (the default is in both tables); W = 3e-2 loses stability on all 4.
+    assert "4 of the 12 settings lose stability" in text
+    # The verdicts are computed: a growing closed loop, a slower morphing flap or a fixed design
+    # unstable at low speed flips them.
     changed = copy.deepcopy(results)
     changed["morph2"]["perturbation"]["open_loop_growth_rate"] = -1.0
     changed["morph3"]["perturbation"]["max_flap_deg"] = 10.0
-    changed_text = closed_loop_section(changed, 10.0, 1.0, 1.0, 0.0)
-    lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("3.", "5.")}
+    changed["morph4"].update(fixed_unstable_at_scan_bottom=True, fixed_stable_from_scan_bottom=False,
+                             fixed_stable_interval=[0.3, changed["morph4"]["closed_loop_flutter_speed_fixed"]])
+    changed_text = closed_loop_section(changed, 10.0, 1.0, 1.05, 0.0, noise, table)
+    lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("3.", "5.", "7.")}
     assert lines["3."].endswith("Does not hold.")
     assert "Morphing below plain does not hold" in lines["5."]
+    assert "morph4 UNSTABLE already at the scan bottom" in lines["7."]
+    assert lines["7."].endswith("Does not hold for every flap.")
 
 
 def test_simulate_reads_a_scenario_file_that_options_override(tmp_path, capsys):

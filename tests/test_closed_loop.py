@@ -1,4 +1,5 @@
-"""Closed-loop flutter of the LQG loop: synthetic plant checks, then karpel1981 for every flap."""
+"""Closed-loop flutter of the LQG loop: the scan convention on analytic families, synthetic plant
+checks, then karpel1981 for every flap."""
 import numpy as np
 import pytest
 
@@ -10,6 +11,66 @@ from test_plant import QuasiSteadyModel
 
 def spectral_abscissa(matrix):
     return np.max(np.linalg.eigvals(matrix).real)
+
+
+def window_matrix(v, window=(0.5, 0.8)):
+    """2x2 oscillator with growth rate -(v - lo)(v - hi): unstable exactly for lo < v < hi."""
+    lo, hi = window
+    sigma = -(v - lo) * (v - hi)
+    return np.array([[sigma, 1.0], [-1.0, sigma]])
+
+
+class WindowLoop:
+    """A 'model' and a 'design' whose fixed closed-loop matrix is `window_matrix`."""
+
+    n_states = 2
+    outputs = ("plunge",)
+
+    def __init__(self, window):
+        self.window = window
+
+    def state_matrices(self, v):
+        return window_matrix(v, self.window), np.zeros(2)
+
+    def measurement_matrix(self, outputs):
+        return np.zeros((1, 2))
+
+    def closed_loop_matrix(self, A, B, C):
+        return A
+
+
+def test_scan_finds_the_first_crossing_from_the_bottom_in_either_direction():
+    upward = closed_loop.stability_limit(window_matrix, 0.2, 2.0, 2)
+    assert upward.speed == pytest.approx(0.5, rel=2e-6) and not upward.unstable_at_start
+    assert upward.eigenvalue.real == pytest.approx(0.0, abs=1e-5) and upward.mode == "plunge"
+    downward = closed_loop.stability_limit(window_matrix, 1.2, 0.2, 2)
+    assert downward.speed == pytest.approx(0.8, rel=2e-6)
+    assert closed_loop.stability_limit(window_matrix, 1.2, 2.0, 2).speed is None
+
+
+def test_a_loop_unstable_at_the_bottom_is_reported_there():
+    limit = closed_loop.stability_limit(lambda v: window_matrix(v, (0.1, 0.3)), 0.2, 2.0, 2)
+    assert limit.unstable_at_start and limit.speed == 0.2
+    assert limit.eigenvalue.real == pytest.approx(0.01) and limit.mode == "plunge"
+
+
+@pytest.mark.parametrize("window, v_design, at_design, interval", [
+    ((0.5, 0.8), 1.2, True, (0.8, None)),     # loses stability below v*_d: interval from 0.8 up
+    ((0.5, 0.8), 0.65, False, None),          # unstable at its design speed
+    ((1.5, 3.0), 1.2, True, (0.2, 1.5)),      # stable from the bottom up to 1.5
+])
+def test_fixed_design_stability_interval(window, v_design, at_design, interval):
+    loop = WindowLoop(window)
+    result = closed_loop.fixed_design_stability(loop, loop, v_design, 0.2, 2.0)
+    assert result.flutter.speed == pytest.approx(window[0], rel=2e-6)
+    assert result.stable_at_design is at_design
+    if interval is None:
+        assert result.stable_interval is None and not result.stable_from_bottom
+    else:
+        assert result.stable_interval.lower == pytest.approx(interval[0], rel=2e-6)
+        assert (result.stable_interval.upper is None if interval[1] is None
+                else result.stable_interval.upper == pytest.approx(interval[1], rel=2e-6))
+        assert result.stable_from_bottom is (interval[0] == 0.2)
 
 
 @pytest.fixture(scope="module")
@@ -27,21 +88,35 @@ def test_stability_limit_of_the_open_loop_is_find_flutter(synthetic):
     assert abs(limit.eigenvalue.imag) == pytest.approx(open_loop.frequency_ratio, rel=1e-4)
 
 
+def loop_matrix_by_hand(model, design, v):
+    """Plant at v with the compensator x_hat' = (A_d - B_d K - L C_d) x_hat + L y, u = -K x_hat."""
+    A, B = model.state_matrices(v)
+    B = B.reshape(-1, 1)
+    C = model.measurement_matrix()
+    K, L = design.lqr_gain, design.kalman_gain
+    A_c = design.A - design.B @ K - L @ design.C
+    return np.block([[A, -B @ K], [L @ C, A_c]])
+
+
 def check_limit(model, result):
-    """The fixed-design loop is stable at v*_d and just below its limit, unstable just above."""
-    design = lqg.design_for_model(model, result.design_speed)
-    assert spectral_abscissa(design.closed_loop_matrix()) < 0
-    v_fc = result.fixed.speed
-    assert spectral_abscissa(closed_loop.fixed_closed_loop_matrix(model, design, 0.999 * v_fc)) < 0
-    assert spectral_abscissa(closed_loop.fixed_closed_loop_matrix(model, design, 1.001 * v_fc)) > 0
-    v_f = result.open_loop.flutter_speed
+    """Fixed design: stable on a grid from the scan bottom to just below its limit (eigenvalues
+    of a hand-assembled loop, not the search), unstable just above; scheduled at least as high."""
+    design = result.fixed_design.design
+    v_f, v_fc, v_d = result.open_loop.flutter_speed, result.fixed.speed, result.design_speed
+    assert v_d == pytest.approx(lqg.DEFAULT_DESIGN_SPEED_RATIO * v_f)
+    assert result.fixed.scan_start == pytest.approx(closed_loop.SPEED_RANGE_RATIOS[0] * v_f)
     assert v_fc > v_f
+    grid = np.linspace(result.fixed.scan_start, 0.999 * v_fc, 120)
+    assert max(spectral_abscissa(loop_matrix_by_hand(model, design, v)) for v in grid) < 0
+    assert spectral_abscissa(loop_matrix_by_hand(model, design, v_d)) < 0
+    assert spectral_abscissa(loop_matrix_by_hand(model, design, 1.001 * v_fc)) > 0
+    assert result.fixed_design.stable_at_design and result.fixed_design.stable_from_bottom
     assert result.increase_percent_fixed == pytest.approx(100 * (v_fc / v_f - 1))
     # Scheduled: stable at every scanned speed (separation), hence at least as high as fixed.
     if result.scheduled.speed is None:
-        for v in np.linspace(result.design_speed, result.scheduled.searched_up_to, 5):
+        for v in np.linspace(result.scheduled.scan_start, result.scheduled.scan_end, 5):
             assert spectral_abscissa(closed_loop.scheduled_closed_loop_matrix(model, v)) < 0
-        assert result.scheduled.searched_up_to >= v_fc
+        assert result.scheduled.scan_end >= v_fc
     else:
         assert result.scheduled.speed >= v_fc
 

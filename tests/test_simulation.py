@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from flutter_sim import flaps
 from flutter_sim.flutter import find_flutter
 from flutter_sim.plant import DiscretePlant
 from flutter_sim.scenario import Scenario, plant_config
+from flutter_controller import lqg
 from flutter_controller.builtin import LQGController, NoController, make_controller
 from flutter_controller.interface import ControllerContext
 from flutter_controller.simulation import plot_responses, simulate
@@ -81,13 +83,14 @@ def test_csv_and_plot_are_written(synthetic, tmp_path):
     assert open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("flap", ["plain", "morph2"])
+@pytest.mark.parametrize("flap", flaps.FLAP_KINDS)
 def test_karpel_pitch_rate_perturbation_above_flutter(flap):
-    """Paper Fig. 15/16 at 1.05 v*_f with the 1 kHz sampled LQG designed at that speed."""
-    scenario = Scenario(flap=flap, speed_ratio=1.05, pitch_rate_deg_s=5.0, duration_s=1.5)
-    open_run = simulate(scenario, make_controller("none", scenario))
-    closed_run = simulate(scenario, make_controller("lqg", scenario))
+    """Paper Fig. 15/16 at 1.05 v*_f with the default fixed design, sampled at 1 kHz."""
+    scenario = Scenario(flap=flap, speed_ratio=1.05, pitch_rate_deg_s=5.0, duration_s=2.5)
+    open_run = simulate(scenario.with_changes(duration_s=1.0), make_controller("none", scenario))
+    closed_run = simulate(scenario, make_controller(
+        {"name": "lqg", "design_speed_ratio": lqg.DEFAULT_DESIGN_SPEED_RATIO}, scenario))
     assert envelope_ratio(open_run.time_s, open_run.pitch) > 1.0
     assert envelope_ratio(open_run.time_s, open_run.plunge) > 1.0
     for signal in (closed_run.pitch, closed_run.plunge, closed_run.flap):
-        assert envelope_ratio(closed_run.time_s, signal) < 0.1
+        assert envelope_ratio(closed_run.time_s, signal) < 0.05
