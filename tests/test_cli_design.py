@@ -69,6 +69,7 @@ def test_simulate_json_and_csv(tmp_path, capsys):
     (["simulate", "--controller", "pid"], "unknown controller 'pid'"),
     (["simulate", "--speed", "-0.3"], "scenario.speed must be > 0"),
     (["simulate", "--controller", "none", "--q", "3"], "--controller lqg only"),
+    (["simulate", "--kalman-measurement-noise", "0"], "--kalman-measurement-noise must be a positive number"),
     (["simulate", "--scenario", "/nonexistent/s.yaml"], "No such file"),
     (["simulate", "--seed", "x"], "invalid int value"),
 ])

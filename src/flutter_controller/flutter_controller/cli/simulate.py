@@ -12,6 +12,7 @@ import yaml
 from flutter_sim.errors import InputError
 from flutter_sim.scenario import Scenario
 
+from .. import lqg
 from ..builtin import BUILTIN_CONTROLLERS, make_controller
 from ..simulation import plot_responses, simulate
 from .design import add_scenario_source_arguments
@@ -40,9 +41,16 @@ def add_arguments(parser):
                         help=f"{' | '.join(BUILTIN_CONTROLLERS)} | package.module:Class | entry point (default lqg)")
     parser.add_argument("--design-speed-ratio", type=float,
                         help="lqg only: fixed design at this ratio times the open-loop flutter speed "
-                             "(default: designed at the plant speed)")
-    parser.add_argument("--q", type=float, help="lqg only: state weight (default 10)")
-    parser.add_argument("--r", type=float, help="lqg only: control weight (default 1)")
+                             "(default: designed at the plant speed; the design CLI's fixed design is at "
+                             f"{lqg.DEFAULT_DESIGN_SPEED_RATIO:g})")
+    parser.add_argument("--q", type=float, help=f"lqg only: state weight (default {lqg.DEFAULT_STATE_WEIGHT:g})")
+    parser.add_argument("--r", type=float, help=f"lqg only: control weight (default {lqg.DEFAULT_CONTROL_WEIGHT:g})")
+    parser.add_argument("--kalman-process-noise", type=float, metavar="W",
+                        help="lqg only: Kalman-filter process-noise intensity per unit tau "
+                             f"(default {lqg.DEFAULT_PROCESS_NOISE_INTENSITY:g})")
+    parser.add_argument("--kalman-measurement-noise", type=float, metavar="V",
+                        help="lqg only: Kalman-filter measurement-noise intensity per unit tau "
+                             f"(default {lqg.DEFAULT_MEASUREMENT_NOISE_INTENSITY:g})")
     parser.add_argument("--pitch-rate", type=float, metavar="DEG_S", help="initial pitch-rate perturbation (default 5)")
     parser.add_argument("--perturbation-time", type=float, metavar="S", help="when the perturbation is applied (default 0)")
     parser.add_argument("--duration", type=float, metavar="S", help="simulated time (default 1)")
@@ -90,14 +98,18 @@ def scenario_from_args(args):
 
 def controller_spec(args):
     """Controller spec from --controller and the lqg options."""
-    lqg_options = {"design_speed_ratio": args.design_speed_ratio, "q": args.q, "r": args.r}
-    given = {k: v for k, v in lqg_options.items() if v is not None}
+    # option -> LQGController keyword
+    lqg_options = {"design_speed_ratio": ("design_speed_ratio", args.design_speed_ratio),
+                   "q": ("q", args.q), "r": ("r", args.r),
+                   "kalman_process_noise": ("process_noise_intensity", args.kalman_process_noise),
+                   "kalman_measurement_noise": ("measurement_noise_intensity", args.kalman_measurement_noise)}
+    given = {option: pair for option, pair in lqg_options.items() if pair[1] is not None}
     if given and args.controller != "lqg":
         raise InputError(f"--{next(iter(given)).replace('_', '-')} applies to --controller lqg only")
-    for key, value in given.items():
+    for option, (_, value) in given.items():
         if not (math.isfinite(value) and value > 0):
-            raise InputError(f"--{key.replace('_', '-')} must be a positive number, got {value}")
-    return {"name": args.controller, **given}
+            raise InputError(f"--{option.replace('_', '-')} must be a positive number, got {value}")
+    return {"name": args.controller, **dict(given.values())}
 
 
 def run(args):
