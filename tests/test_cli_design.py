@@ -110,6 +110,8 @@ def test_report_section_verdicts_follow_the_numbers(design_all):
     assert "| 0.03 | 0.800 | 0.800 | 0.800 | 0.800 |" in text
     # 3 distinct settings per flap (the default is in both tables); W = 3e-2 loses stability on all 4.
     assert "4 of the 12 settings lose stability" in text
+    point2 = next(line for line in text.splitlines() if line.startswith("2."))
+    assert "non-decreasing with order in 3." in point2
     # The verdicts are computed: a growing closed loop, a slower morphing flap or a fixed design
     # unstable at low speed flips them.
     changed = copy.deepcopy(results)
@@ -117,8 +119,11 @@ def test_report_section_verdicts_follow_the_numbers(design_all):
     changed["morph3"]["perturbation"]["max_flap_deg"] = 10.0
     changed["morph4"].update(fixed_unstable_at_scan_bottom=True, fixed_stable_from_scan_bottom=False,
                              fixed_stable_interval=[0.3, changed["morph4"]["closed_loop_flutter_speed_fixed"]])
-    changed_text = closed_loop_section(changed, 10.0, 1.0, 1.05, 0.0, noise, table)
-    lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("3.", "5.", "7.")}
+    changed_table = copy.deepcopy(table)
+    changed_table["process_noise_intensity"][3e-2]["morph4"]["ratio"] = 0.5
+    changed_text = closed_loop_section(changed, 10.0, 1.0, 1.05, 0.0, noise, changed_table)
+    lines = {line[:2]: line for line in changed_text.splitlines() if line[:2] in ("2.", "3.", "5.", "7.")}
+    assert lines["2."].endswith("non-decreasing with order in 2, not at (design 1.05, W 0.03).")
     assert lines["3."].endswith("Does not hold.")
     assert "Morphing below plain does not hold" in lines["5."]
     assert "morph4 UNSTABLE already at the scan bottom" in lines["7."]

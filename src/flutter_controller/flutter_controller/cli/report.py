@@ -121,6 +121,18 @@ def _cell(cell):
     return text
 
 
+def _non_decreasing(values):
+    """True when no value is None and each is >= the one before."""
+    return all(a is not None and b is not None and b >= a for a, b in zip(values, values[1:]))
+
+
+def _distinct_rows(sensitivity, design_speed_ratio, noise):
+    """(design speed ratio, W) -> {flap: cell}; the default setting appears in both tables once."""
+    rows = {(ratio, noise["process_noise_intensity"]): row for ratio, row in sensitivity["design_speed_ratio"].items()}
+    rows.update({(design_speed_ratio, w): row for w, row in sensitivity["process_noise_intensity"].items()})
+    return rows
+
+
 def sensitivity_section(sensitivity, kinds, design_speed_ratio, noise):
     """Markdown tables of `fixed_design_sensitivity` and a computed summary sentence."""
     V = noise["measurement_noise_intensity"]
@@ -139,11 +151,8 @@ def sensitivity_section(sensitivity, kinds, design_speed_ratio, noise):
               "| --- |" + " --- |" * len(kinds)]
     for w, row in sensitivity["process_noise_intensity"].items():
         lines.append(f"| {w:g} | " + " | ".join(_cell(row[k]) for k in kinds) + " |")
-    # Distinct settings (design speed ratio, W) per flap; the default appears in both tables.
-    settings = {(kind, ratio, noise["process_noise_intensity"]): cell
-                for ratio, row in sensitivity["design_speed_ratio"].items() for kind, cell in row.items()}
-    settings.update({(kind, design_speed_ratio, w): cell
-                     for w, row in sensitivity["process_noise_intensity"].items() for kind, cell in row.items()})
+    settings = {(kind, ratio, w): cell for (ratio, w), row in _distinct_rows(sensitivity, design_speed_ratio, noise).items()
+                for kind, cell in row.items()}
     losses = [key for key, cell in settings.items() if cell["ratio"] is not None and cell["ratio"] <= 1.0]
     lines += ["", f"{len(losses)} of the {len(settings)} settings lose stability at or below the open-loop "
               "flutter speed" + (": " + ", ".join(f"{kind} (design {ratio:g}, W {w:g})" for kind, ratio, w in losses)
@@ -214,14 +223,16 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach, noise, sensitiv
         + f". {_holds(all_raised).capitalize()} in sign"
         + ("" if plain["increase_percent_fixed"] is None else
            f"; in size ours is {plain['increase_percent_fixed']:+.1f} % for the plain flap vs the "
-           f"paper's +{PAPER['increase_plain_percent']} % (a different section, and our design "
-           f"speed {design_speed_ratio:g} v*_f bounds what a fixed design holds, see the sensitivity table).")
+           f"paper's +{PAPER['increase_plain_percent']} % (a different section; our fixed design at "
+           f"{design_speed_ratio:g} v*_f holds up to {1 + plain['increase_percent_fixed'] / 100:.3f} v*_f; "
+           "other design speeds in the sensitivity table).")
         + " The scheduled design stays stable "
         + ("over the whole scan for every flap (as LQG theory predicts for a redesign at each speed)."
            if all(results[k]["closed_loop_flutter_speed_scheduled"] is None for k in kinds) else
            "only up to the speeds in the table."))
-    fixed_speeds = [results[k]["closed_loop_flutter_speed_fixed"] for k in kinds]
-    increasing = all(a is not None and b is not None and b >= a for a, b in zip(fixed_speeds, fixed_speeds[1:]))
+    rows = _distinct_rows(sensitivity, design_speed_ratio, noise)
+    unordered = [key for key, row in rows.items() if not _non_decreasing([row[k]["ratio"] for k in kinds])]
+    increasing = _non_decreasing([results[k]["closed_loop_flutter_speed_fixed"] for k in kinds])
     morph_above = all(results[k]["increase_percent_fixed"] is not None
                       and plain["increase_percent_fixed"] is not None
                       and results[k]["increase_percent_fixed"] > plain["increase_percent_fixed"]
@@ -230,7 +241,10 @@ def closed_loop_section(results, q, r, design_speed_ratio, mach, noise, sensitiv
         "2. *Morphing flaps gain more than the plain flap, and more with higher order* (paper: "
         "0.7206 < 0.7305 < 0.7328 < 0.7362). Ours (fixed, increase over each flap's own open-loop "
         f"speed): morphing above plain {_holds(morph_above)}; closed-loop speed non-decreasing with "
-        f"order {_holds(increasing)}.")
+        f"order {_holds(increasing)}. Over the {len(rows)} settings of the sensitivity table, "
+        f"v*_fc / v*_f is non-decreasing with order in {len(rows) - len(unordered)}"
+        + ("" if not unordered else ", not at " + ", ".join(f"(design {ratio:g}, W {w:g})" for ratio, w in unordered))
+        + ".")
     growth = {k: results[k]["perturbation"]["open_loop_growth_rate"] for k in kinds}
     lines.append(
         "3. *Above the open-loop flutter speed the open-loop response to a 5 deg/s pitch-rate "
