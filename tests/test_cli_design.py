@@ -143,3 +143,20 @@ def test_simulate_reads_a_scenario_file_that_options_override(tmp_path, capsys):
     path.write_text("flap: plain\nspede: 0.4\n")
     assert main(["simulate", "--scenario", str(path)]) == 2
     assert "unknown scenario key 'spede'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fields, expected", [
+    ({}, "stable from the scan bottom v* = 0.1000 up to 0.6000"),
+    ({"fixed_stable_from_scan_bottom": False, "closed_loop_flutter_speed_fixed": 0.3,
+      "fixed_stable_interval": [0.4, None]},
+     "stable from the scan bottom v* = 0.1000 up to 0.3000; stable again around its design speed, from 0.4000 to the scan top"),
+    ({"fixed_stable_from_scan_bottom": False, "closed_loop_flutter_speed_fixed": 0.1, "fixed_unstable_at_scan_bottom": True,
+      "fixed_stable_interval": None},
+     "UNSTABLE already at the scan bottom v* = 0.1000 (flap); UNSTABLE at its design speed 0.5000"),
+])
+def test_fixed_design_stability_is_described_as_computed(fields, expected):
+    from flutter_controller.cli.design import describe_fixed_stability
+    res = {"fixed_unstable_at_scan_bottom": False, "scan_bottom_speed": 0.1, "closed_loop_mode_fixed": "flap",
+           "closed_loop_flutter_speed_fixed": 0.6, "fixed_stable_interval": [0.1, 0.6],
+           "fixed_stable_from_scan_bottom": True, "design_speed": 0.5}
+    assert describe_fixed_stability(dict(res, **fields)) == expected

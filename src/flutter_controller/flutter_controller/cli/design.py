@@ -190,17 +190,18 @@ def _fmt(value, spec=".4f"):
 def describe_fixed_stability(res):
     """One line on where the fixed design is stable, from a `design_flap` summary."""
     if res["fixed_unstable_at_scan_bottom"]:
-        head = (f"UNSTABLE already at the scan bottom v* = {res['scan_bottom_speed']:.4f} "
+        text = (f"UNSTABLE already at the scan bottom v* = {res['scan_bottom_speed']:.4f} "
                 f"({res['closed_loop_mode_fixed']})")
     else:
-        head = f"stable from the scan bottom v* = {res['scan_bottom_speed']:.4f} up to the flutter speed"
+        text = (f"stable from the scan bottom v* = {res['scan_bottom_speed']:.4f} up to "
+                f"{_fmt(res['closed_loop_flutter_speed_fixed'])}")
     interval = res["fixed_stable_interval"]
     if interval is None:
-        return head + f"; UNSTABLE at its design speed {res['design_speed']:.4f}"
-    if res["fixed_stable_from_scan_bottom"]:
-        return head
-    upper = "the scan top" if interval[1] is None else f"{interval[1]:.4f}"
-    return head + f"; stable interval around the design speed: {interval[0]:.4f} .. {upper}"
+        return text + f"; UNSTABLE at its design speed {res['design_speed']:.4f}"
+    if not res["fixed_stable_from_scan_bottom"]:
+        upper = "the scan top" if interval[1] is None else f"{interval[1]:.4f}"
+        text += f"; stable again around its design speed, from {interval[0]:.4f} to {upper}"
+    return text
 
 
 def format_table(results):
