@@ -5,7 +5,9 @@
    recorder; loop time only, from the plant's summary) divided by the round trips per second of
    a bare rclpy two-process ping-pong that sends the same message types (an
    AeroelasticMeasurement out, a FlapCommand back) with the same QoS and executor. Target >= 0.7.
-   Baseline and graph alternate over ``--rounds`` rounds; the median ratio is reported.
+   Baseline and graph alternate over ``--rounds`` rounds; the median ratio is reported. A second
+   baseline adds a third process that only subscribes (raw) to both loop topics, as the
+   recorder does, to show how much of the gap recording in a separate process accounts for.
 2. Real-time mode at 1 kHz for ``--realtime-s`` seconds (default 60): missed deadlines and the
    measurement-to-command latency p50 / p99.
 3. Recorder throughput: messages per second the recorder node writes while one publisher
@@ -75,6 +77,22 @@ else:
     print(count / (time.monotonic() - start))
 """
 
+PASSIVE_LISTENER = """
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from flutter_sim import topics
+rclpy.init()
+node = rclpy.create_node("bench_listener")
+for topic in (topics.MEASUREMENT, topics.FLAP_COMMAND):
+    node.create_subscription(topic.message_class(), topic.name, lambda data, info: None,
+                             topic.qos.with_depth(10000).to_rclpy(), raw=True)
+executor = SingleThreadedExecutor(); executor.add_node(node)
+try:
+    executor.spin()
+except BaseException:
+    pass
+"""
+
 FLOOD_PUBLISHER = """
 import sys, time
 import rclpy
@@ -98,18 +116,26 @@ time.sleep(0.5)
 """
 
 
-def ping_pong_rate(count):
-    """Round trips per second of the bare two-process rclpy ping-pong."""
+def ping_pong_rate(count, listener=False):
+    """Round trips per second of the bare two-process rclpy ping-pong.
+
+    With `listener`, a third process subscribes (raw, doing nothing) to both topics, as the
+    recorder does: the share of the graph's cost that recording in a separate process adds.
+    """
     python = ros_runtime.project_paths().venv_python
     with ros_runtime.isolated_domain() as domain_id:
         env = ros_runtime.ros_environment(domain_id)
-        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count)], env=env)
+        others = [subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count)], env=env)]
+        if listener:
+            others.append(subprocess.Popen([python, "-c", PASSIVE_LISTENER], env=env))
+            time.sleep(2.0)  # the ping waits for the pong only; give the listener time to match
         try:
             ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count)], env=env,
                                   capture_output=True, text=True, timeout=600, check=True)
         finally:
-            pong.terminate()
-            pong.wait(timeout=10)
+            for child in others:
+                child.terminate()
+                child.wait(timeout=10)
     return float(ping.stdout.strip().splitlines()[-1])
 
 
@@ -173,12 +199,18 @@ def main():
         rounds = []
         for index in range(args.rounds):
             baseline = ping_pong_rate(args.steps)
+            with_listener = ping_pong_rate(args.steps, listener=True)
             graph = graph_lockstep_rate(args.steps, os.path.join(bag_dir, f"round{index}"))
             rounds.append({"graph_steps_per_s": graph["steps_per_s"], "ping_pong_round_trips_per_s": baseline,
-                           "ratio": graph["steps_per_s"] / baseline, "graph_latency_us": graph["latency_us"],
-                           "missed_steps": graph["missed_steps"]})
-        results["lockstep"] = {"median_ratio": statistics.median(r["ratio"] for r in rounds),
-                               "target_ratio": 0.7, "rounds": rounds}
+                           "ping_pong_with_listener_round_trips_per_s": with_listener,
+                           "ratio": graph["steps_per_s"] / baseline,
+                           "ratio_to_ping_pong_with_listener": graph["steps_per_s"] / with_listener,
+                           "graph_latency_us": graph["latency_us"], "missed_steps": graph["missed_steps"]})
+        results["lockstep"] = {
+            "median_ratio": statistics.median(r["ratio"] for r in rounds), "target_ratio": 0.7,
+            "median_ratio_to_ping_pong_with_listener": statistics.median(
+                r["ratio_to_ping_pong_with_listener"] for r in rounds),
+            "rounds": rounds}
         if args.realtime_s > 0:
             realtime = realtime_run(args.realtime_s, bag_dir)
             results["realtime_1khz"] = {
