@@ -101,8 +101,8 @@ def graph_run(bag_root):
     """``graph_run(label, scenario, **run_scenario options) -> (summary, bag)``, each run once."""
 
     @functools.cache
-    def run(label, scenario, controller="lqg", step_timeout_s=None, external=False):
-        plant = {} if step_timeout_s is None else {"step_timeout_s": step_timeout_s}
+    def run(label, scenario, controller="lqg", step_timeout_s=None, external=False, mode="lockstep"):
+        plant = {"mode": mode} if step_timeout_s is None else {"mode": mode, "step_timeout_s": step_timeout_s}
         command = [PYTHON, os.path.join(ROOT, "scripts", "external_controller_example.py")] if external else None
         summary = run_scenario(scenario, str(bag_root / label), plant=plant,
                                controller={"controller": controller}, controller_command=command)
@@ -249,6 +249,20 @@ def test_killed_controller_plant_finishes_and_bag_records_missed_steps(graph_run
     assert summary["missed_steps"] == len(missed)
     [end] = events(bag, "end")
     assert f"missed_steps={len(missed)}" in end.detail
+
+
+def test_realtime_mode_steps_on_the_wall_clock_and_counts_missed_deadlines(graph_run):
+    summary, bag = graph_run("realtime", SHORT, mode="realtime")
+    n = SHORT.n_steps
+    assert summary["mode"] == "realtime" and summary["steps"] == n
+    # n ticks of dt cannot take less than (n - 1) dt of wall time.
+    assert summary["loop_wall_s"] >= (n - 1) * SHORT.dt_s
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                       for _, m in sorted(bag["/flutter/measurement"], key=lambda pair: pair[1].step)])
+    assert stamps.size == n and stamps[0] > 1.6e9  # wall-clock (Unix) time, not k dt
+    assert np.all(np.diff(stamps) > 0)
+    assert len(events(bag, "missed_step")) == summary["missed_steps"]
+    assert summary["latency_us"]["p50"] > 0
 
 
 def _alive(pid):
