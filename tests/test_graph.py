@@ -339,3 +339,12 @@ def test_bad_config_is_one_line_input_error(tmp_path, capsys, document, message)
     assert main(["launch", "--config", str(path)]) == 2
     stderr = capsys.readouterr().err
     assert stderr.startswith("flutter launch: error: ") and stderr.count("\n") == 1 and message in stderr, stderr
+
+
+def test_unknown_controller_fails_at_once_with_one_line(capsys):
+    from flutter_controller.cli.main import main
+
+    assert main(["launch", "--controller", "no_such_controller", "--duration", "0.1"]) == 2
+    stderr = capsys.readouterr().err
+    assert stderr.count("\n") == 1 and "unknown controller 'no_such_controller'" in stderr, stderr
+    assert not glob.glob(os.path.join(ROOT, "bags", "*_no-such-controller"))

@@ -27,10 +27,30 @@ CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mo
                        "command_readers": 1}
 
 
-def make_controller_node(args):
-    """Build the controller node (heavy imports here, after ``run_node`` set up signals)."""
+def controller_spec(parameters):
+    """The `make_controller` spec of the node's ``controller`` and ``controller_options_json``.
+
+    Raises
+    ------
+    InputError
+        If the options are not a JSON object.
+    """
     import json
 
+    from flutter_sim.errors import InputError
+
+    text = parameters.get("controller_options_json", CONTROLLER_DEFAULTS["controller_options_json"])
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"flutter_controller: controller_options_json is not JSON: {exc}") from None
+    if not isinstance(options, dict):
+        raise InputError("flutter_controller: controller_options_json must be a JSON object")
+    return dict(options, name=parameters.get("controller", CONTROLLER_DEFAULTS["controller"]))
+
+
+def make_controller_node(args):
+    """Build the controller node (heavy imports here, after ``run_node`` set up signals)."""
     import numpy as np
     from rclpy.node import Node
 
@@ -52,13 +72,7 @@ def make_controller_node(args):
                 raise InputError(f"flutter_controller: mode must be one of {', '.join(MODES)}, "
                                  f"got {options['mode']!r}")
             self.sim_time_stamps = options["mode"] == LOCKSTEP
-            try:
-                controller_options = json.loads(options["controller_options_json"])
-            except json.JSONDecodeError as exc:
-                raise InputError(f"flutter_controller: controller_options_json is not JSON: {exc}") from None
-            if not isinstance(controller_options, dict):
-                raise InputError("flutter_controller: controller_options_json must be a JSON object")
-            self.controller = make_controller(dict(controller_options, name=options["controller"]), scenario)
+            self.controller = make_controller(controller_spec(options), scenario)
             self.controller.reset()
             self.seen_measurement = False
             self.command = command_class(controller=self.controller.name)

@@ -255,6 +255,10 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
         if recorder_parameters is not None and supervisor.children[RECORDER].poll() not in (None, 0):
             raise InputError(f"recorder failed with status {supervisor.children[RECORDER].returncode}: "
                              f"{supervisor.log_tail(RECORDER)} (logs in {run_dir})")
+        # Status 2 is a node's bad-input exit (run_node): the loop cannot run. Any other end of
+        # the controller (crash, kill) is the plant's to handle: it counts the missed steps.
+        if supervisor.children[CONTROLLER].poll() == 2:
+            raise InputError(f"controller failed: {supervisor.log_tail(CONTROLLER, lines=1)}")
         if time.monotonic() > deadline:
             raise InputError(f"scenario did not finish within {timeout_s + discovery_timeout_s:.0f} s "
                              f"(logs in {run_dir})")
@@ -405,7 +409,8 @@ def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, c
     from flutter_sim.plant_node import PLANT_DEFAULTS
     from flutter_sim.scenario import plant_speed
 
-    from .controller_node import CONTROLLER_DEFAULTS
+    from .builtin import make_controller
+    from .controller_node import CONTROLLER_DEFAULTS, controller_spec
 
     # Build (or load) the model and the open-loop flutter speed here once: the plant and the
     # controller then find the ROM in the cache instead of both building it at the same time,
@@ -413,6 +418,9 @@ def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, c
     plant_speed(scenario)
     plant = dict(plant or {})
     controller = dict(controller or {})
+    if controller_command is None:
+        # A bad controller name or option fails here, at once, not after the plant's discovery wait.
+        make_controller(controller_spec(controller), scenario)
     mode = plant.get("mode", controller.get("mode", PLANT_DEFAULTS["mode"]))
     plant["mode"] = controller["mode"] = mode
     scenario_parameters = scenario_ros_parameters(scenario)
