@@ -46,6 +46,27 @@ def test_plot_draws_the_recorded_histories(open_and_closed, tmp_path, monkeypatc
     assert drawn["ylabels"][1] == r"$\alpha$ [deg]"
 
 
+def test_plot_side_by_side_gives_each_run_its_own_column(open_and_closed, tmp_path, monkeypatch):
+    open_path, closed_path, opened, closed = open_and_closed
+    drawn = {}
+    savefig = bag_plot.plt.Figure.savefig
+
+    def capture(figure, path, **kwargs):
+        drawn["lines"] = [[line.get_ydata() for line in axis.get_lines()] for axis in figure.axes]
+        drawn["titles"] = [axis.get_title() for axis in figure.axes]
+        return savefig(figure, path, **kwargs)
+
+    monkeypatch.setattr(bag_plot.plt.Figure, "savefig", capture)
+    series = [read_loop(open_path), read_loop(closed_path)]
+    bag_plot.plot_histories(series, str(tmp_path / "sbs.png"), labels=["open", "closed"],
+                            side_by_side=True)
+    # Axes are row-major: (plunge open, plunge closed, pitch open, pitch closed, ...).
+    assert len(drawn["lines"]) == 8 and all(len(lines) == 1 for lines in drawn["lines"])
+    assert drawn["titles"][:2] == ["open", "closed"]
+    np.testing.assert_allclose(drawn["lines"][2][0], np.degrees(opened.pitch))
+    np.testing.assert_allclose(drawn["lines"][7][0], np.degrees(closed.flap_command))
+
+
 def test_plot_rejects_non_png(open_and_closed, tmp_path):
     with pytest.raises(InputError, match="png"):
         bag_plot.plot_histories([read_loop(open_and_closed[0])], str(tmp_path / "x.pdf"))

@@ -98,7 +98,8 @@ def run(args):
                                    os.path.join(figures, f"{flap}_open_vs_closed.png"),
                                    labels=[f"{flap} {loop} loop" for loop, _ in LOOPS],
                                    title=f"{flap} flap, {args.speed_ratio:g} x open-loop flutter speed, "
-                                         f"{base.pitch_rate_deg_s:g} deg/s pitch-rate perturbation"))
+                                         f"{base.pitch_rate_deg_s:g} deg/s pitch-rate perturbation",
+                                   side_by_side=True))
     if args.json:
         print(json.dumps({"rows": rows, "bags": out, "figures": pngs}, indent=1))
     else:

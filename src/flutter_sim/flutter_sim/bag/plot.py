@@ -22,7 +22,7 @@ LINE_STYLES = ("-", "--", "-.", ":")
 
 
 def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Sequence[str]] = None,
-                   title: Optional[str] = None) -> str:
+                   title: Optional[str] = None, side_by_side: bool = False) -> str:
     """Write stacked time histories of one or more runs to a PNG.
 
     Parameters
@@ -34,6 +34,9 @@ def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Seq
     labels : sequence of str, optional
         Legend entries, default the bag names.
     title : str, optional
+    side_by_side : bool
+        One column per run, each with its own vertical scales (open vs closed loop differ by
+        orders of magnitude, like the paper's Fig. 15 and 16); default one overlaid column.
 
     Returns
     -------
@@ -45,19 +48,26 @@ def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Seq
     labels = list(labels) if labels is not None else [s.name for s in series]
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    figure, axes = plt.subplots(len(PANELS), 1, sharex=True, figsize=(7.0, 8.0))
+    columns = len(series) if side_by_side else 1
+    figure, axes = plt.subplots(len(PANELS), columns, sharex=True, squeeze=False,
+                                figsize=(7.0 * columns, 8.0))
     for index, (run, label) in enumerate(zip(series, labels)):
-        style = LINE_STYLES[index % len(LINE_STYLES)]
-        for axis, (_, attribute, scale) in zip(axes, PANELS):
+        column = axes[:, index if side_by_side else 0]
+        style = "-" if side_by_side else LINE_STYLES[index % len(LINE_STYLES)]
+        for axis, (_, attribute, scale) in zip(column, PANELS):
             axis.plot(run.time_s, getattr(run, attribute) * scale, style, linewidth=1.0, label=label)
-    for axis, (ylabel, _, _) in zip(axes, PANELS):
+        if side_by_side:
+            column[0].set_title(label)
+    for axis, (ylabel, _, _) in zip(axes[:, 0], PANELS):
         axis.set_ylabel(ylabel)
+    for axis in axes.flat:
         axis.grid(True, linewidth=0.3)
-    axes[-1].set_xlabel("t [s]")
-    if len(series) > 1:
-        axes[0].legend(loc="upper right", fontsize="small")
+    for axis in axes[-1]:
+        axis.set_xlabel("t [s]")
+    if len(series) > 1 and not side_by_side:
+        axes[0, 0].legend(loc="upper right", fontsize="small")
     if title:
-        axes[0].set_title(title)
+        figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)

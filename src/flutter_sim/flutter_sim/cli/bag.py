@@ -46,6 +46,8 @@ def add_arguments(parser):
     plot.add_argument("-o", "--output", required=True, help="output .png path")
     plot.add_argument("--label", action="append", help="legend entry per bag (repeat), default the bag names")
     plot.add_argument("--title", help="figure title")
+    plot.add_argument("--side-by-side", action="store_true",
+                      help="one column per bag with its own scales (default: overlaid)")
     export = sub.add_parser("export", help="CSV or NumPy .npz per topic, one column per field")
     _bag_arguments(export)
     export.add_argument("-o", "--output", required=True,
@@ -120,7 +122,8 @@ def run(args) -> int:
     if command == "plot":
         if args.label and len(args.label) != len(series):
             raise InputError(f"{len(args.label)} --label given for {len(series)} bags")
-        print(plot_histories(series, args.output, labels=args.label, title=args.title))
+        print(plot_histories(series, args.output, labels=args.label, title=args.title,
+                             side_by_side=args.side_by_side))
         return 0
     if command == "metrics":
         metrics = [series_metrics(run_series) for run_series in series]
