@@ -25,7 +25,6 @@ from ..builtin import make_controller
 from ..simulation import plot_responses, simulate
 
 OPEN_LOOP_RUN_S = 1.0
-HELP = "LQG compensator per flap: closed-loop flutter speed (fixed/scheduled) and perturbation response"
 
 
 def add_scenario_source_arguments(parser):

@@ -12,9 +12,6 @@ import shlex
 import sys
 import time
 
-HELP = ("run one scenario on the ROS 2 graph (plant, controller, recorder as processes on an "
-        "isolated domain); prints the bag path")
-
 
 def add_arguments(parser):
     parser.add_argument("--config", help="YAML parameter file in the ros__parameters layout "

@@ -21,8 +21,6 @@ from .. import closed_loop
 from .design import (add_design_arguments, add_scenario_source_arguments, check_design_arguments, describe_fixed_stability,
                      design_flap, noise_options)
 
-HELP = "write the report (open loop, then closed loop: the paper's claims next to ours)"
-
 # The paper's numbers (physics-notes: plain flap, Ma 0.5, its own structure).
 PAPER = {
     "open_loop_plain": 0.5942,

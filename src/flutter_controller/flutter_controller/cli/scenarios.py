@@ -11,8 +11,6 @@ import os
 import sys
 import time
 
-HELP = ("run the pitch-rate perturbation matrix (4 flap kinds x open/closed loop) on the ROS 2 "
-        "graph, one bag each; print a table computed from the bags")
 LOOPS = (("open", "none"), ("closed", "lqg"))
 
 

@@ -17,8 +17,6 @@ from ..builtin import BUILTIN_CONTROLLERS, make_controller
 from ..simulation import plot_responses, simulate
 from .design import add_scenario_source_arguments
 
-HELP = "offline closed-loop time simulation of one scenario (pitch-rate perturbation)"
-
 # option dest -> scenario key
 _OPTION_KEYS = {
     "preset": "preset", "params": "params_file", "flap": "flap", "mach": "mach", "speed": "speed",

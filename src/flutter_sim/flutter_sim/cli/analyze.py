@@ -7,7 +7,6 @@ import numpy as np
 
 from ..errors import InputError
 
-HELP = "open-loop flutter analysis: ROM root locus (any flap, Mach) or exact-Theodorsen p-k (plain, Mach 0)"
 # Lowest scanned v*; branches are seeded there. Lower for heavy sections (large mu), so that
 # U / (b omega_alpha) = v* sqrt(mu) starts at 0.3 at most.
 V_MIN = 0.05

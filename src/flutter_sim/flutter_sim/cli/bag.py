@@ -20,8 +20,6 @@ from flutter_sim.bag.plot import plot_histories
 from flutter_sim.bag.reader import Bag
 from flutter_sim.errors import InputError
 
-HELP = "inspect recorded bags: info, metrics, plot, export, compare"
-
 
 def _bag_arguments(parser):
     parser.add_argument("bags", metavar="BAG", nargs="+",
