@@ -11,7 +11,7 @@ Run: ``.venv/bin/python bench/bench_lqg.py [--repeat N]`` (needs the ROM cache o
 import argparse
 import os
 import sys
-import time
+import timeit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [os.path.join(ROOT, "src", "flutter_sim"), os.path.join(ROOT, "src", "flutter_controller")]
@@ -26,13 +26,8 @@ from flutter_controller.simulation import simulate  # noqa: E402
 
 
 def best_time(function, repeat):
-    """Smallest wall time of ``repeat`` calls [s]."""
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    """Shortest wall time of `repeat` calls [s]."""
+    return min(timeit.repeat(function, number=1, repeat=repeat))
 
 
 def main():

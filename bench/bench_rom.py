@@ -11,6 +11,7 @@ import os
 import sys
 import tempfile
 import time
+import timeit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "src", "flutter_sim"))
@@ -25,12 +26,8 @@ from flutter_sim.structure import preset  # noqa: E402
 
 
 def best_of(function, repeat):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    """Shortest wall time of `repeat` calls [s]."""
+    return min(timeit.repeat(function, number=1, repeat=repeat))
 
 
 def main():

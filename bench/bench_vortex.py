@@ -13,6 +13,7 @@ import argparse
 import os
 import sys
 import time
+import timeit
 
 import numpy as np
 
@@ -34,12 +35,7 @@ def random_motion(ds, n_steps, seed=0):
 
 def best_time(function, repeats=5):
     """Shortest wall time of `repeats` calls [s]."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    return min(timeit.repeat(function, number=1, repeat=repeats))
 
 
 def main():
