@@ -356,7 +356,7 @@ def graph_parameters(config, overrides, source="config"):
 
     scenario_keys = {field.name for field in fields(Scenario)}
     own_keys = {NODE_NAMES[PLANT]: set(PLANT_DEFAULTS), NODE_NAMES[CONTROLLER]: set(CONTROLLER_DEFAULTS),
-                NODE_NAMES[RECORDER]: {"chunk_bytes", "flush_period_s", "end_grace_s"}}
+                NODE_NAMES[RECORDER]: {"chunk_bytes", "flush_period_s", "take_period_s", "end_grace_s"}}
     # Keys the launcher sets itself.
     reserved = {"summary_file", "discovery_timeout_s", "wait_for_recorder", "wait_for_controller", "bag",
                 "custom_data_json", "ready_file", "wait_for_file", "command_readers"}

@@ -5,6 +5,13 @@ hands the CDR bytes, the receive time (log time) and the source timestamp (publi
 rclpy's ``MessageInfo`` to :class:`flutter_sim.recording.BagWriter`. A channel is added when
 its first message arrives, with the QoS its publishers actually offer (from the ROS graph).
 
+The messages are taken in batches: a timer every ``take_period_s`` takes everything the
+subscriptions hold and writes it in receive-time order; the executor never wakes per message.
+In lock-step the loop sends three messages per step, and one executor wake-up per message
+cost the recorder more CPU than the plant or the controller spend on a step, on a machine
+where the three processes share two cores. The receive time is the middleware's reception
+timestamp, so batching does not change what the bag records.
+
 The bag is finalized when the node is destroyed (SIGINT, SIGTERM) and at the scenario's end:
 after the plant's ``end`` event the node waits, at most ``end_grace_s``, until it holds as many
 measurements, states and commands as the event's detail says were sent, then exits.
@@ -12,7 +19,8 @@ measurements, states and commands as the event's detail says were sent, then exi
 ROS parameters: ``bag`` (directory to create, required), ``custom_data_json`` (JSON object of
 scenario parameters stored in the bag), ``ready_file`` (created once every recorded topic has
 a matched publisher, so a plant can wait for it before step 0), ``chunk_bytes``, ``flush_period_s`` (a chunk is closed
-at least this often, so a kill loses little even on slow topics), ``end_grace_s``.
+at least this often, so a kill loses little even on slow topics), ``take_period_s`` (how often
+the received messages are taken and written), ``end_grace_s``.
 
 Run: ``python -m flutter_sim.recorder_node --ros-args -p bag:=bags/run``.
 """
@@ -32,6 +40,7 @@ def make_recorder_node(args):
     """Build the recorder node (rclpy imported here, after ``run_node`` set up signals)."""
     import json
 
+    from rclpy.callback_groups import CallbackGroup
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 
@@ -47,6 +56,19 @@ def make_recorder_node(args):
         topics.FLAP_COMMAND.name: "commands_received",
     }
 
+    class TakenByTimer(CallbackGroup):
+        """Callback group whose entities the executor never waits on or runs: the recorder's
+        subscriptions, whose messages a timer takes in batches."""
+
+        def can_execute(self, entity):
+            return False
+
+        def beginning_execution(self, entity):
+            return False
+
+        def ending_execution(self, entity):
+            pass
+
     class RecorderNode(Node):
         def __init__(self):
             super().__init__("flutter_recorder", **lean_node_options())
@@ -54,6 +76,7 @@ def make_recorder_node(args):
             custom_json = self.declare_parameter("custom_data_json", "{}").value
             chunk_bytes = self.declare_parameter("chunk_bytes", DEFAULT_CHUNK_BYTES).value
             flush_period_s = self.declare_parameter("flush_period_s", 1.0).value
+            take_period_s = self.declare_parameter("take_period_s", 0.005).value
             self.end_grace_s = self.declare_parameter("end_grace_s", 2.0).value
             self.ready_file = self.declare_parameter("ready_file", "").value
             if not bag_dir:
@@ -68,16 +91,20 @@ def make_recorder_node(args):
             self.event_class = topics.EVENTS.message_class()
             self.expected = None
             self.end_deadline_ns = None
-            self._subscriptions = [
-                self.create_subscription(
+            taken_by_timer = TakenByTimer()
+            # The deep queue holds what arrives between two takes, with a wide margin.
+            self._recorded = [
+                (topic, self.create_subscription(
                     topic.message_class(),
                     topic.name,
-                    self._make_callback(topic),
+                    self._never_called,
                     topic.qos.with_depth(10000).to_rclpy(),
+                    callback_group=taken_by_timer,
                     raw=True,
-                )
+                ))
                 for topic in topics.RECORDED
             ]
+            self.create_timer(take_period_s, self._take_all)
             self.create_timer(flush_period_s, self.bag.flush)
             if self.ready_file:
                 self.ready_timer = self.create_timer(0.01, self._check_ready)
@@ -85,21 +112,31 @@ def make_recorder_node(args):
 
         def _check_ready(self):
             # Every recorded topic has a matched publisher: nothing the graph sends is lost.
-            if all(sub.get_publisher_count() >= 1 for sub in self._subscriptions):
+            if all(sub.get_publisher_count() >= 1 for _, sub in self._recorded):
                 self.destroy_timer(self.ready_timer)
                 with open(self.ready_file + ".tmp", "w", encoding="utf-8") as file:
                     file.write("ready\n")
                 os.replace(self.ready_file + ".tmp", self.ready_file)
 
-        def _make_callback(self, topic):
-            def on_message(data, info):
+        @staticmethod
+        def _never_called(data):
+            raise AssertionError("recorder subscriptions are taken by a timer, not the executor")
+
+        def _take_all(self):
+            """Take every message the subscriptions hold; write them in receive-time order."""
+            batch = []
+            for topic, subscription in self._recorded:
+                with subscription.handle:
+                    while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                        data, info = taken
+                        batch.append((info["received_timestamp"], info["source_timestamp"], topic, data))
+            batch.sort(key=lambda message: message[0])
+            for received_ns, sent_ns, topic, data in batch:
                 if not self.bag.has_topic(topic.name):
                     self.bag.add_topic(topic.name, topic.type_name, self._offered_qos(topic))
-                self.bag.write(topic.name, data, info["received_timestamp"], info["source_timestamp"])
+                self.bag.write(topic.name, data, received_ns, sent_ns)
                 if topic is topics.EVENTS:
                     self._on_event(deserialize_message(data, self.event_class))
-
-            return on_message
 
         def _offered_qos(self, topic):
             # What rosbag2 records: the QoS of the publishers as the graph reports them.
@@ -118,6 +155,7 @@ def make_recorder_node(args):
             self.create_timer(0.01, self._check_complete)
 
         def _check_complete(self):
+            self._take_all()
             counts = {name: self.bag.topic_message_count(name) for name in self.expected}
             complete = all(counts[name] >= self.expected[name] for name in self.expected)
             if complete or self.get_clock().now().nanoseconds > self.end_deadline_ns:
@@ -126,6 +164,7 @@ def make_recorder_node(args):
                 raise ShutdownRequested(0, "scenario ended" + (f"; missing {missing}" if missing else ""))
 
         def destroy_node(self):
+            self._take_all()  # what arrived since the last take
             self.bag.close()
             super().destroy_node()
 
