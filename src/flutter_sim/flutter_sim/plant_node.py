@@ -129,7 +129,9 @@ def make_plant_node(args):
     import time
 
     from rclpy.duration import Duration
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerGuardCondition
 
     from flutter_sim import topics
     from flutter_sim.errors import InputError
@@ -194,7 +196,6 @@ def make_plant_node(args):
             self.discovery_deadline = time.monotonic() + self.discovery_timeout_s
             self.discovery_timer = self.create_timer(0.01, self.wait_for_peers)
             self.step_deadline_ns = None
-            self.loop_timer = None
 
         # -- start -------------------------------------------------------------------------
         def peers_ready(self):
@@ -234,7 +235,7 @@ def make_plant_node(args):
             self.loop_start = time.monotonic()
             self.publish_step()
             if self.mode == LOCKSTEP:
-                self.loop_timer = self.create_timer(min(0.01, self.step_timeout_ns / 4e9), self.check_timeout)
+                self.run_lockstep()
             else:
                 # The timer only requests the step; the executor handles ready subscriptions
                 # before guard conditions, so every command that has arrived by the tick is
@@ -315,14 +316,39 @@ def make_plant_node(args):
             self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
                                f"step={msg.step} flap_angle={msg.flap_angle!r} reason={reason.replace(' ', '_')}")
 
-        def check_timeout(self):
-            if time.monotonic_ns() > self.step_deadline_ns:
-                self.miss_step()
-                self.advance()
-            # A controller that is gone cannot answer: no need to wait out each step.
-            while self.command_sub.get_publisher_count() == 0:
-                self.miss_step()
-                self.advance()
+        def run_lockstep(self):
+            """The lock-step loop, from step 0 until :meth:`finish` ends the node.
+
+            It runs inside the start callback and waits for the commands itself, on a wait set
+            that holds only the command subscription and the signal guard condition: the
+            executor would rebuild its wait set of every entity of the node (timers, the
+            publishers' and subscription's event handlers) for each command, which in Python
+            costs more than the step itself.
+            """
+            subscription = self.command_sub
+            poll_ns = int(min(0.01, self.step_timeout_ns / 4e9) * 1e9)
+            signal_guard = SignalHandlerGuardCondition(self.context)
+            with subscription.handle, signal_guard.handle, self.context.handle:
+                wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self.context.handle)
+                while True:  # finish() ends it (ShutdownRequested); signals raise out of it
+                    taken = subscription.handle.take_message(subscription.msg_type, False)
+                    if taken is not None:
+                        self.on_command(taken[0])
+                        continue
+                    now_ns = time.monotonic_ns()
+                    if now_ns > self.step_deadline_ns:
+                        self.miss_step()
+                        self.advance()
+                        continue
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(subscription.handle)
+                    wait_set.add_guard_condition(signal_guard.handle)
+                    wait_set.wait(min(poll_ns, self.step_deadline_ns - now_ns))
+                    if not wait_set.get_ready_entities("subscription"):
+                        # A controller that is gone cannot answer: no need to wait out each step.
+                        while subscription.get_publisher_count() == 0:
+                            self.miss_step()
+                            self.advance()
 
         def miss_step(self):
             self.missed_steps += 1
