@@ -23,6 +23,8 @@ import sys
 
 from flutter_sim.ros_runtime import run_node
 
+# Longest single wait for a measurement [ns]; signals wake it earlier.
+WAIT_SLICE_NS = 100_000_000
 CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": "lockstep",
                        "command_readers": 1}
 
@@ -56,7 +58,9 @@ def make_controller_node(args):
 
     from flutter_sim import topics
     from flutter_sim.errors import InputError
-    from flutter_sim.plant_node import LOCKSTEP, MODES, lean_node_options, scenario_and_parameters
+    from flutter_sim.plant_node import (
+        LOCKSTEP, MODES, SubscriptionWait, lean_node_options, scenario_and_parameters,
+    )
 
     from .builtin import make_controller
 
@@ -88,9 +92,18 @@ def make_controller_node(args):
             if self.command_pub.get_subscription_count() < self.command_readers:
                 return
             self.destroy_timer(self.subscribe_timer)
-            self.create_subscription(measurement_class, topics.MEASUREMENT.name, self.on_measurement,
-                                     topics.MEASUREMENT.qos.to_rclpy())
+            subscription = self.create_subscription(measurement_class, topics.MEASUREMENT.name,
+                                                    self.on_measurement, topics.MEASUREMENT.qos.to_rclpy())
             self.get_logger().info(f"controller {self.controller.name} ready")
+            # From here on the node only answers measurements: it waits for them itself, not
+            # through the executor, until a signal ends it.
+            with SubscriptionWait(self, subscription) as measurements:
+                while True:
+                    measurement = measurements.take()
+                    if measurement is None:
+                        measurements.wait(WAIT_SLICE_NS)
+                    else:
+                        self.on_measurement(measurement)
 
         def on_measurement(self, msg):
             if msg.step == 0 and self.seen_measurement:

@@ -271,6 +271,9 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
     if recorder_parameters is not None and supervisor.wait(RECORDER, 10.0) is None:
         supervisor.stop([RECORDER])
     supervisor.stop([CONTROLLER])
+    if not os.path.exists(plant_parameters["summary_file"]):
+        # Status 0 without a summary: the plant was stopped from outside (SIGTERM, SIGINT).
+        raise InputError(f"plant stopped before the scenario ended (logs in {run_dir})")
     with open(plant_parameters["summary_file"], encoding="utf-8") as file:
         result = json.load(file)
     result["bag"] = bag

@@ -68,6 +68,77 @@ def lean_node_options():
             "parameter_overrides": [Parameter("start_type_description_service", value=False)]}
 
 
+class SubscriptionWait:
+    """Wait for one subscription's messages outside the executor (the loop nodes' hot path).
+
+    ``SingleThreadedExecutor`` rebuilds, in Python, a wait set of every entity of the node (the
+    timers, each publisher's and subscription's event handlers) for every message; on the
+    lock-step loop that costs more than the step itself. This wait set is built once and
+    holds only the subscription and the signal guard condition, so SIGINT/SIGTERM still wake
+    it and the signal handlers of :func:`flutter_sim.ros_runtime.run_node` end the node.
+    Use it from inside a callback (the executor is blocked meanwhile), as a context manager.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    subscription : rclpy.subscription.Subscription
+        A subscription of `node`.
+    """
+
+    def __init__(self, node, subscription):
+        from contextlib import ExitStack
+
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.subscription = subscription
+        self.context = node.context
+        self._signal_guard = SignalHandlerGuardCondition(node.context)
+        self._handles = ExitStack()
+        for handle in (subscription.handle, self._signal_guard.handle, node.context.handle):
+            self._handles.enter_context(handle)
+        self._wait_set = rclpy_implementation.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+
+    def take(self):
+        """The next message of the subscription, or None if none is there."""
+        taken = self.subscription.handle.take_message(self.subscription.msg_type, self.subscription.raw)
+        return None if taken is None else taken[0]
+
+    def wait(self, timeout_ns):
+        """Block until a message is ready, a signal arrives or `timeout_ns` [ns] pass.
+
+        Returns
+        -------
+        bool
+            Whether a message is ready.
+
+        Raises
+        ------
+        rclpy.executors.ExternalShutdownException
+            If the context was shut down meanwhile (as the executor's spin does).
+        """
+        from rclpy.executors import ExternalShutdownException
+
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        wait_set.add_subscription(self.subscription.handle)
+        wait_set.add_guard_condition(self._signal_guard.handle)
+        wait_set.wait(timeout_ns)
+        if not self.context.ok():
+            raise ExternalShutdownException()
+        return bool(wait_set.get_ready_entities("subscription"))
+
+    def close(self):
+        self._handles.close()
+        self._signal_guard.destroy()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.close()
+
+
 def scenario_and_parameters(node, defaults):
     """Read a node's scenario and its own parameters.
 
@@ -129,9 +200,7 @@ def make_plant_node(args):
     import time
 
     from rclpy.duration import Duration
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.node import Node
-    from rclpy.signals import SignalHandlerGuardCondition
 
     from flutter_sim import topics
     from flutter_sim.errors import InputError
@@ -319,34 +388,24 @@ def make_plant_node(args):
         def run_lockstep(self):
             """The lock-step loop, from step 0 until :meth:`finish` ends the node.
 
-            It runs inside the start callback and waits for the commands itself, on a wait set
-            that holds only the command subscription and the signal guard condition: the
-            executor would rebuild its wait set of every entity of the node (timers, the
-            publishers' and subscription's event handlers) for each command, which in Python
-            costs more than the step itself.
+            It runs inside the start callback and waits for the commands itself
+            (:class:`SubscriptionWait`), not through the executor.
             """
-            subscription = self.command_sub
             poll_ns = int(min(0.01, self.step_timeout_ns / 4e9) * 1e9)
-            signal_guard = SignalHandlerGuardCondition(self.context)
-            with subscription.handle, signal_guard.handle, self.context.handle:
-                wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self.context.handle)
+            with SubscriptionWait(self, self.command_sub) as commands:
                 while True:  # finish() ends it (ShutdownRequested); signals raise out of it
-                    taken = subscription.handle.take_message(subscription.msg_type, False)
-                    if taken is not None:
-                        self.on_command(taken[0])
+                    command = commands.take()
+                    if command is not None:
+                        self.on_command(command)
                         continue
                     now_ns = time.monotonic_ns()
                     if now_ns > self.step_deadline_ns:
                         self.miss_step()
                         self.advance()
                         continue
-                    wait_set.clear_entities()
-                    wait_set.add_subscription(subscription.handle)
-                    wait_set.add_guard_condition(signal_guard.handle)
-                    wait_set.wait(min(poll_ns, self.step_deadline_ns - now_ns))
-                    if not wait_set.get_ready_entities("subscription"):
+                    if not commands.wait(min(poll_ns, self.step_deadline_ns - now_ns)):
                         # A controller that is gone cannot answer: no need to wait out each step.
-                        while subscription.get_publisher_count() == 0:
+                        while self.command_sub.get_publisher_count() == 0:
                             self.miss_step()
                             self.advance()
 
