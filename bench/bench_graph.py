@@ -8,6 +8,11 @@
    Baseline and graph alternate over ``--rounds`` rounds; the median ratio is reported. A second
    baseline adds a third process that only subscribes (raw) to both loop topics, as the
    recorder does, to show how much of the gap recording in a separate process accounts for.
+   The graph's plant (lock-step) and controller wait for their messages on a one-subscription
+   wait set (``flutter_sim.plant_node.SubscriptionWait``), not the executor, and the recorder
+   takes its messages in timed batches; a third, informative ping-pong waits the same way on
+   both ends, so ``ratio_to_ping_pong_waitset`` is the graph against a bare loop that uses the
+   same trick (the target ratio stays the one to the executor ping-pong).
 2. Real-time mode at 1 kHz for ``--realtime-s`` seconds (default 60): missed deadlines and the
    measurement-to-command latency p50 / p99.
 3. Recorder throughput: messages per second the recorder node writes while one publisher
@@ -35,11 +40,30 @@ import sys, time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from flutter_sim import topics
-role, count = sys.argv[1], int(sys.argv[2])
+from flutter_sim.plant_node import SubscriptionWait
+role, count, waiting = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 rclpy.init()
 node = rclpy.create_node("bench_" + role)
 Measurement, Command = topics.MEASUREMENT.message_class(), topics.FLAP_COMMAND.message_class()
 qos = topics.LOOP_QOS.to_rclpy()
+executor = SingleThreadedExecutor(); executor.add_node(node)
+
+
+def serve(sub, handle, until=lambda: False):
+    # The same two ways of waiting as the graph's nodes: the executor, or SubscriptionWait.
+    if waiting == "executor":
+        while not until():
+            executor.spin_once(timeout_sec=1.0)
+        return
+    with SubscriptionWait(node, sub) as messages:
+        while not until():
+            msg = messages.take()
+            if msg is None:
+                messages.wait(1_000_000_000)
+            else:
+                handle(msg)
+
+
 if role == "pong":
     command = Command(controller="pong")
     pub = node.create_publisher(Command, topics.FLAP_COMMAND.name, qos)
@@ -47,10 +71,12 @@ if role == "pong":
         command.step = msg.step
         command.flap_angle = msg.pitch
         pub.publish(command)
-    node.create_subscription(Measurement, topics.MEASUREMENT.name, on_ping, qos)
-    executor = SingleThreadedExecutor(); executor.add_node(node)
+    # Subscribe only once the answers have a reader, so no answer to the first ping is lost.
+    while pub.get_subscription_count() < 1:
+        executor.spin_once(timeout_sec=0.01)
+    sub = node.create_subscription(Measurement, topics.MEASUREMENT.name, on_ping, qos)
     try:
-        executor.spin()
+        serve(sub, on_ping)
     except BaseException:
         pass
 else:
@@ -66,14 +92,12 @@ else:
         ping.pitch = float(state["k"])
         pub.publish(ping)
     sub = node.create_subscription(Command, topics.FLAP_COMMAND.name, on_pong, qos)
-    executor = SingleThreadedExecutor(); executor.add_node(node)
     while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
         executor.spin_once(timeout_sec=0.01)
     time.sleep(0.2)
     start = time.monotonic()
     pub.publish(ping)
-    while not state["done"]:
-        executor.spin_once(timeout_sec=1.0)
+    serve(sub, on_pong, until=lambda: state["done"])
     print(count / (time.monotonic() - start))
 """
 
@@ -116,21 +140,24 @@ time.sleep(0.5)
 """
 
 
-def ping_pong_rate(count, listener=False):
+def ping_pong_rate(count, listener=False, waiting="executor"):
     """Round trips per second of the bare two-process rclpy ping-pong.
 
     With `listener`, a third process subscribes (raw, doing nothing) to both topics, as the
     recorder does: the share of the graph's cost that recording in a separate process adds.
+    `waiting` is how both ends wait for a message: ``"executor"`` (``SingleThreadedExecutor``,
+    the baseline) or ``"waitset"`` (:class:`flutter_sim.plant_node.SubscriptionWait`, as the
+    graph's plant and controller do).
     """
     python = ros_runtime.project_paths().venv_python
     with ros_runtime.isolated_domain() as domain_id:
         env = ros_runtime.ros_environment(domain_id)
-        others = [subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count)], env=env)]
+        others = [subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting], env=env)]
         if listener:
             others.append(subprocess.Popen([python, "-c", PASSIVE_LISTENER], env=env))
             time.sleep(2.0)  # the ping waits for the pong only; give the listener time to match
         try:
-            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count)], env=env,
+            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting], env=env,
                                   capture_output=True, text=True, timeout=600, check=True)
         finally:
             for child in others:
@@ -200,16 +227,19 @@ def main():
         for index in range(args.rounds):
             baseline = ping_pong_rate(args.steps)
             with_listener = ping_pong_rate(args.steps, listener=True)
+            waitset = ping_pong_rate(args.steps, waiting="waitset")
             graph = graph_lockstep_rate(args.steps, os.path.join(bag_dir, f"round{index}"))
             rounds.append({"graph_steps_per_s": graph["steps_per_s"], "ping_pong_round_trips_per_s": baseline,
                            "ping_pong_with_listener_round_trips_per_s": with_listener,
+                           "ping_pong_waitset_round_trips_per_s": waitset,
                            "ratio": graph["steps_per_s"] / baseline,
                            "ratio_to_ping_pong_with_listener": graph["steps_per_s"] / with_listener,
+                           "ratio_to_ping_pong_waitset": graph["steps_per_s"] / waitset,
                            "graph_latency_us": graph["latency_us"], "missed_steps": graph["missed_steps"]})
         results["lockstep"] = {
             "median_ratio": statistics.median(r["ratio"] for r in rounds), "target_ratio": 0.7,
-            "median_ratio_to_ping_pong_with_listener": statistics.median(
-                r["ratio_to_ping_pong_with_listener"] for r in rounds),
+            **{f"median_{key}": statistics.median(r[key] for r in rounds)
+               for key in ("ratio_to_ping_pong_with_listener", "ratio_to_ping_pong_waitset")},
             "rounds": rounds}
         if args.realtime_s > 0:
             realtime = realtime_run(args.realtime_s, bag_dir)
