@@ -23,17 +23,24 @@ def open_and_closed(tmp_path_factory):
     return str(root / "open"), str(root / "closed"), opened, closed
 
 
-def test_plot_draws_the_recorded_histories(open_and_closed, tmp_path, monkeypatch):
-    open_path, closed_path, opened, closed = open_and_closed
-    drawn = {}
+@pytest.fixture
+def drawn(monkeypatch):
+    """What the next saved figure drew, axis by axis: its lines' y data, labels and titles."""
+    captured = {}
     savefig = bag_plot.plt.Figure.savefig
 
     def capture(figure, path, **kwargs):
-        drawn["lines"] = [[line.get_ydata() for line in axis.get_lines()] for axis in figure.axes]
-        drawn["ylabels"] = [axis.get_ylabel() for axis in figure.axes]
+        captured["lines"] = [[line.get_ydata() for line in axis.get_lines()] for axis in figure.axes]
+        captured["ylabels"] = [axis.get_ylabel() for axis in figure.axes]
+        captured["titles"] = [axis.get_title() for axis in figure.axes]
         return savefig(figure, path, **kwargs)
 
     monkeypatch.setattr(bag_plot.plt.Figure, "savefig", capture)
+    return captured
+
+
+def test_plot_draws_the_recorded_histories(open_and_closed, tmp_path, drawn):
+    open_path, closed_path, opened, closed = open_and_closed
     out = str(tmp_path / "fig" / "overlay.png")
     series = [read_loop(open_path), read_loop(closed_path)]
     assert bag_plot.plot_histories(series, out, labels=["open", "closed"]) == out
@@ -46,17 +53,8 @@ def test_plot_draws_the_recorded_histories(open_and_closed, tmp_path, monkeypatc
     assert drawn["ylabels"][1] == r"$\alpha$ [deg]"
 
 
-def test_plot_side_by_side_gives_each_run_its_own_column(open_and_closed, tmp_path, monkeypatch):
+def test_plot_side_by_side_gives_each_run_its_own_column(open_and_closed, tmp_path, drawn):
     open_path, closed_path, opened, closed = open_and_closed
-    drawn = {}
-    savefig = bag_plot.plt.Figure.savefig
-
-    def capture(figure, path, **kwargs):
-        drawn["lines"] = [[line.get_ydata() for line in axis.get_lines()] for axis in figure.axes]
-        drawn["titles"] = [axis.get_title() for axis in figure.axes]
-        return savefig(figure, path, **kwargs)
-
-    monkeypatch.setattr(bag_plot.plt.Figure, "savefig", capture)
     series = [read_loop(open_path), read_loop(closed_path)]
     bag_plot.plot_histories(series, str(tmp_path / "sbs.png"), labels=["open", "closed"],
                             side_by_side=True)
