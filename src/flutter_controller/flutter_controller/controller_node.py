@@ -37,17 +37,10 @@ def controller_spec(parameters):
     InputError
         If the options are not a JSON object.
     """
-    import json
-
-    from flutter_sim.errors import InputError
+    from flutter_sim.errors import parse_json_object
 
     text = parameters.get("controller_options_json", CONTROLLER_DEFAULTS["controller_options_json"])
-    try:
-        options = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"flutter_controller: controller_options_json is not JSON: {exc}") from None
-    if not isinstance(options, dict):
-        raise InputError("flutter_controller: controller_options_json must be a JSON object")
+    options = parse_json_object(text, "flutter_controller: controller_options_json")
     return dict(options, name=parameters.get("controller", CONTROLLER_DEFAULTS["controller"]))
 
 

@@ -8,3 +8,28 @@ class InputError(Exception):
     ``"params.yaml: structure.mu must be positive, got -3"``. The CLI prints it as
     ``flutter <command>: error: <message>`` and exits with status 2, without a traceback.
     """
+
+
+def parse_json_object(text, name):
+    """A JSON object given as text (e.g. a string ROS parameter), as a dict.
+
+    Parameters
+    ----------
+    text : str
+    name : str
+        What the text is, for the message, e.g. ``"recorder: custom_data_json"``.
+
+    Raises
+    ------
+    InputError
+        The text is not JSON, or not a JSON object.
+    """
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{name} is not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise InputError(f"{name} must be a JSON object")
+    return value

@@ -38,14 +38,13 @@ def parse_event_detail(detail):
 
 def make_recorder_node(args):
     """Build the recorder node (rclpy imported here, after ``run_node`` set up signals)."""
-    import json
 
     from rclpy.callback_groups import CallbackGroup
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 
     from flutter_sim import topics
-    from flutter_sim.errors import InputError
+    from flutter_sim.errors import InputError, parse_json_object
     from flutter_sim.plant_node import lean_node_options
     from flutter_sim.recording import DEFAULT_CHUNK_BYTES, BagWriter
 
@@ -81,12 +80,7 @@ def make_recorder_node(args):
             self.ready_file = self.declare_parameter("ready_file", "").value
             if not bag_dir:
                 raise InputError("recorder: parameter 'bag' (bag directory to create) is required")
-            try:
-                custom_data = json.loads(custom_json)
-            except json.JSONDecodeError as exc:
-                raise InputError(f"recorder: custom_data_json is not JSON: {exc}") from None
-            if not isinstance(custom_data, dict):
-                raise InputError("recorder: custom_data_json must be a JSON object")
+            custom_data = parse_json_object(custom_json, "recorder: custom_data_json")
             self.bag = BagWriter(bag_dir, custom_data=custom_data, chunk_bytes=chunk_bytes)
             self.event_class = topics.EVENTS.message_class()
             self.expected = None
