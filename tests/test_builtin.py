@@ -33,8 +33,10 @@ def context():
     return ControllerContext(scenario, QuasiSteadyModel(), 0.4)
 
 
-def test_lqg_controller_runs_the_discrete_compensator_recursion(context):
-    controller = builtin.LQGController(context)
+@pytest.mark.parametrize("options", [{"rate_limit_deg_s": 0}, {"rate_weight": 1.0}])
+def test_lqg_controller_runs_the_discrete_compensator_recursion(context, options):
+    # the paper's LQG, and the rate-aware one with a fixed rate weight (its command is a state)
+    controller = builtin.LQGController(context, **options)
     assert controller.design_speed == 0.4
     rng = np.random.default_rng(0)
     y = 1e-3 * rng.standard_normal((200, 3))
@@ -43,6 +45,9 @@ def test_lqg_controller_runs_the_discrete_compensator_recursion(context):
     # Reference: python-control's simulation of the compensator as a discrete system.
     response = control.forced_response(controller.compensator.state_space(discrete=True), U=y.T)
     np.testing.assert_allclose(ours, np.ravel(response.outputs), rtol=1e-9, atol=1e-15)
+    if "rate_weight" in options:
+        assert controller.compensator.n_states == context.model.n_states + 1
+        return
     # Without a ROM the paper's coordinates are the model's own: Q = 10 E, R = 1.
     A, B = context.model.state_matrices(0.4)
     np.testing.assert_allclose(controller.compensator.detail.lqr_gain, lqg.lqr_gain(A, B, 10.0, 1.0)[0])

@@ -74,7 +74,8 @@ def test_registry_rejects_unknown_designs_and_options(model):
 def test_lqg_can_assume_the_scenarios_own_noise(model):
     # noise="scenario": the Kalman filter's W and V are the plant's (same NoiseModel, same units).
     from flutter_sim.scenario import plant_config
-    scenario = Scenario(speed=V, process_noise=1e-5, measurement_noise=2e-3)
+    # (no rate limit: with this much noise no rate weight meets the 3-sigma rule at 300 deg/s)
+    scenario = Scenario(speed=V, process_noise=1e-5, measurement_noise=2e-3, flap_rate_limit_deg_s=0)
     context = ControllerContext(scenario, model, V)
     controller = builtin.LQGController(context, noise="scenario")
     noise = plant_config(scenario).noise

@@ -135,3 +135,22 @@ def test_closed_loop_below_flutter_reduces_the_rms_pitch():
     open_loop = simulate(scenario, make_controller("none", scenario))
     closed = simulate(scenario, make_controller({"name": "lqg", "state_weight": "structural"}, scenario))
     assert rms(closed.pitch) < 0.85 * rms(open_loop.pitch)
+
+
+@pytest.mark.parametrize("flap", ["plain", "morph2", "morph3", "morph4"])
+def test_default_lqg_respects_the_actuator_rate_limit_above_flutter(flap):
+    """The default scenario (wind-tunnel sensors, light turbulence, 300 deg/s rate limit) at
+    1.1 v*_f: the controller's LQG is rate-aware, the actuator clips under 1 % of its commands
+    (3-sigma rule: about 0.3 %) and the loop decays (pitch peaks), in still air too; the
+    paper's LQG (``rate_limit_deg_s: 0``) on the same plant has over 30 % clipped."""
+    scenario = Scenario(flap=flap, speed_ratio=1.1, duration_s=1.0)
+    controller = make_controller("lqg", scenario)
+    assert controller.compensator.info["rate_weight"] > 0
+    for run in (scenario, scenario.with_changes(turbulence="none")):
+        plant = build_plant(run)
+        metrics = simulate(run, controller, plant=plant).metrics()
+        assert plant.limited_commands / run.n_steps < 0.01
+        assert metrics.growth_rate_per_s < 0 and metrics.max_flap_deg < 2.0
+    plant = build_plant(scenario)
+    simulate(scenario, make_controller({"name": "lqg", "rate_limit_deg_s": 0}, scenario), plant=plant)
+    assert plant.limited_commands / scenario.n_steps > 0.3

@@ -1,7 +1,7 @@
 """Built-in controllers and `make_controller`, which resolves a controller spec.
 
 Built-ins: one `CompensatorController` per design of the registry `designs.DESIGNS` -- ``lqg``
-(the sampled-data LQG of `lqg.design`), ``hinf`` (`hinf.design`), ``pd`` (`pd.design`) and
+(the sampled-data LQG of `lqg.design`, rate-aware on a plant whose actuator has a rate limit), ``hinf`` (`hinf.design`), ``pd`` (`pd.design`) and
 ``none`` (beta_c = 0, the open loop) -- each running the discrete form of the
 `compensator.LinearCompensator` its design returns; and ``velocity`` (an untuned pitch-rate
 feedback through a discrete filtered derivative, kept as a minimal interface example). A spec is a name, ``package.module:Class``, an entry point in the group
@@ -43,10 +43,14 @@ class CompensatorController(Controller):
         Keyword options of the design (`designs.DESIGNS`); ``noise="scenario"`` gives the
         design the scenario's own `flutter_sim.plant.NoiseModel`. Without ``noise`` a Kalman
         filter (``kalman_filter = True``) assumes the plant's sensors (`plant_sensor_noise`).
+        A rate-aware design (``rate_aware = True``) gets the scenario's actuator rate limit
+        (``rate_limit_deg_s``; 0 asks for the design without it) and the plant's own sensors
+        and loads as ``rate_noise``, unless given them or a fixed ``rate_weight``.
     """
 
     design_name = None
     kalman_filter = False
+    rate_aware = False
 
     def __init__(self, context, design_speed_ratio=None, design_speed=None, outputs=None, **options):
         self.context = context
@@ -68,6 +72,9 @@ class CompensatorController(Controller):
             options["noise"] = plant_config(context.scenario).noise
         elif "noise" not in options and self.kalman_filter:
             options["noise"] = plant_sensor_noise(context.scenario)
+        if self.rate_aware and "rate_weight" not in options:
+            options.setdefault("rate_limit_deg_s", context.scenario.flap_rate_limit_deg_s)
+            options.setdefault("rate_noise", plant_config(context.scenario).noise)
         self.compensator = designs.design(self.design_name, context.model, self.design_speed,
                                           context.dt_tau, **options)
         self._selection = np.array([MEASURED_OUTPUTS.index(o) for o in self.compensator.outputs], dtype=int)
@@ -98,10 +105,13 @@ def plant_sensor_noise(scenario, design_noise=DEFAULT_DESIGN_NOISE):
 
 
 class LQGController(CompensatorController):
-    """The LQG compensator (paper Eq. 18-22; options of `lqg.design`: q, r, state_weight, noise)."""
+    """The LQG compensator (paper Eq. 18-22; options of `lqg.design`: q, r, state_weight, noise,
+    rate_limit_deg_s, rate_weight, rate_noise): rate-aware when the scenario's actuator has a
+    rate limit (``rate_limit_deg_s: 0`` runs the paper's LQG on such a plant too)."""
 
     name = design_name = "lqg"
     kalman_filter = True
+    rate_aware = True
 
 
 class HinfController(CompensatorController):

@@ -433,6 +433,11 @@ class LQGDesign:
         V per unit tau.
     outputs : tuple of str or None
         Names of the measured outputs, when designed for a model.
+    rate_weight : float or None
+        None: beta_c is the regulator's input (the paper's LQG). A number rho: the rate-aware
+        LQG (`rate_aware_design`): beta_c is a state integrated from its rate u = d beta_c/dtau,
+        J = integral(x' Q x + r beta_c^2 + rho u^2), and ``lqr_gain`` (1, n + 1) acts on
+        [x_hat; beta_c].
     """
 
     A: np.ndarray
@@ -445,11 +450,24 @@ class LQGDesign:
     process_noise_intensity: np.ndarray
     measurement_noise_intensity: np.ndarray
     outputs: object = None
+    rate_weight: object = None
 
     def compensator_matrices(self):
-        """(A_c, B_c, C_c) of Eq. 21-22: x_hat' = A_c x_hat + B_c Y, beta_c = C_c x_hat."""
+        """(A_c, B_c, C_c): x_c' = A_c x_c + B_c Y, beta_c = C_c x_c.
+
+        Paper (Eq. 21-22): x_c = x_hat, beta_c = -K x_hat. Rate-aware: x_c = [x_hat; beta_c],
+        x_hat' = (A - L C) x_hat + B beta_c + L Y, beta_c' = -K [x_hat; beta_c], and the output
+        is the integrated command beta_c itself.
+        """
         K, L = self.lqr_gain, self.kalman_gain
-        return self.A - self.B @ K - L @ self.C, L, -K
+        if self.rate_weight is None:
+            return self.A - self.B @ K - L @ self.C, L, -K
+        n = self.A.shape[0]
+        A_c = np.block([[self.A - L @ self.C, self.B], [-K]])
+        B_c = np.vstack([L, np.zeros((1, L.shape[1]))])
+        C_c = np.zeros((1, n + 1))
+        C_c[0, n] = 1.0
+        return A_c, B_c, C_c
 
     def compensator(self):
         """The compensator Eq. 21-22 as a ``control.StateSpace`` (input Y, output beta_c)."""
@@ -503,6 +521,52 @@ def design_lqg(A, B, C, state_weight=DEFAULT_STATE_WEIGHT, control_weight=DEFAUL
     K, _ = lqr_gain(A, B, Q, control_weight)
     L, _ = kalman_filter_gain(A, C, W, V)
     return LQGDesign(A, B, C, K, L, Q, float(control_weight), W, V)
+
+
+def command_integrator_plant(A, B):
+    """The plant with its flap command as an integrator state: [x; beta_c]' = A_u [x; beta_c] + B_u u.
+
+    Parameters
+    ----------
+    A : (n, n), B : (n, 1) arrays
+        Plant in tau time, input beta_c.
+
+    Returns
+    -------
+    A_u : (n + 1, n + 1) array
+        [[A, B], [0, 0]].
+    B_u : (n + 1, 1) array
+        [0; 1]: the input is the command rate u = d beta_c / dtau [rad per unit tau].
+    """
+    n = A.shape[0]
+    A_u = np.zeros((n + 1, n + 1))
+    A_u[:n, :n], A_u[:n, n:] = A, B
+    B_u = np.zeros((n + 1, 1))
+    B_u[n, 0] = 1.0
+    return A_u, B_u
+
+
+def rate_aware_design(design, rate_weight):
+    """The rate-aware LQG of a paper LQG design: the same plant, Q, r and Kalman filter, the
+    regulator on `command_integrator_plant` with J = integral(x' Q x + r beta_c^2 + rho u^2).
+
+    Parameters
+    ----------
+    design : LQGDesign
+        A design with ``rate_weight`` None.
+    rate_weight : float
+        rho > 0, weight of the command rate u = d beta_c / dtau [per (rad per unit tau)^2].
+
+    Returns
+    -------
+    LQGDesign
+        ``rate_weight`` = rho, ``lqr_gain`` (1, n + 1) on [x_hat; beta_c].
+    """
+    rho = _positive(rate_weight, "rate weight")
+    A_u, B_u = command_integrator_plant(design.A, design.B)
+    Q_u = scipy.linalg.block_diag(design.state_weight, [[design.control_weight]])
+    K, _ = lqr_gain(A_u, B_u, Q_u, rho)
+    return dataclasses.replace(design, lqr_gain=K, rate_weight=rho)
 
 
 def _noise_model(noise):
@@ -565,6 +629,14 @@ class DiscreteCompensator:
 
         u_k = C_k xp + D_k y_k,     xp <- A_k xp + B_k y_k.
 
+    Rate-aware (``design.rate_weight`` rho): the regulator's state is z_k = [x_k; b_{k-1}]
+    (b the command the plant holds) and its input the rate u_k, b_k = b_{k-1} + dt u_k, so
+    z_{k+1} = [[A_d, B_d], [0, 1]] z_k + [B_d dt; dt] u_k. The cost per step is the sampled
+    cost of the held command, [x_k; b_k]' [[Q_d, N_d], [N_d', R_d]] [x_k; b_k], plus
+    rho dt u_k^2 (the rate cost of a ramp from b_{k-1} to b_k); with rho = 0 it is the paper
+    LQG's cost, whose gains it then reproduces. The recursion's state is [xp; b_{k-1}] and it
+    answers y_k with b_k.
+
     Parameters
     ----------
     design : LQGDesign
@@ -575,7 +647,11 @@ class DiscreteCompensator:
     Attributes
     ----------
     matrices : tuple
-        (A_k, B_k, C_k (1, n), D_k (1, m)) of the recursion.
+        (A_k, B_k, C_k (1, r), D_k (1, m)) of the recursion (r = n, or n + 1 rate-aware).
+    lqr_gain : (1, n) or (1, n + 1) array
+        K_d.
+    Ad, Bd, C, Wd, Vd : arrays
+        The sampled design plant and its noise covariances per sample.
     """
 
     def __init__(self, design, dt):
@@ -585,17 +661,66 @@ class DiscreteCompensator:
         R = np.array([[design.control_weight]])
         Ad, Bd, Qd, Rd, Nd, Wd = zoh_cost_and_noise(A, B, design.state_weight, R,
                                                     design.process_noise_intensity, self.dt)
-        Vd = design.measurement_noise_intensity / self.dt
-        Kd, _, _ = control.dlqr(Ad, Bd, Qd, Rd, Nd)
-        filter_gain, predictor_gain, _ = discrete_kalman_gains(Ad, C, Wd, Vd)
-        self.Ad, self.Bd, self.C = Ad, Bd, C
-        self.lqr_gain = np.asarray(Kd)
-        self.filter_gain = filter_gain
-        self.predictor_gain = predictor_gain
-        correction = np.eye(A.shape[0]) - filter_gain @ C
-        regulated = Ad - Bd @ self.lqr_gain
-        self.matrices = (regulated @ correction, regulated @ filter_gain,
-                         -self.lqr_gain @ correction, -self.lqr_gain @ filter_gain)
+        self.Vd = design.measurement_noise_intensity / self.dt
+        self._held_cost = np.block([[Qd, Nd], [Nd.T, Rd]])
+        self.Ad, self.Bd, self.C, self.Wd = Ad, Bd, C, Wd
+        self.filter_gain, self.predictor_gain, _ = discrete_kalman_gains(Ad, C, Wd, self.Vd)
+        self.lqr_gain, self.matrices = self.regulator(design.rate_weight)
+
+    def regulator(self, rate_weight=None):
+        """Gain and recursion of this sampled plant and filter with a rate weight.
+
+        Parameters
+        ----------
+        rate_weight : float or None
+            None: the paper's LQG; rho >= 0: the rate-aware LQG (class docstring).
+
+        Returns
+        -------
+        gain : (1, n) or (1, n + 1) array
+        matrices : (A_k, B_k, C_k, D_k)
+        """
+        Ad, Bd, C, M = self.Ad, self.Bd, self.C, self.filter_gain
+        n = Ad.shape[0]
+        correction = np.eye(n) - M @ C
+        if rate_weight is None:
+            Qd, Nd, Rd = self._held_cost[:n, :n], self._held_cost[:n, n:], self._held_cost[n:, n:]
+            gain = np.asarray(control.dlqr(Ad, Bd, Qd, Rd, Nd)[0])
+            regulated = Ad - Bd @ gain
+            return gain, (regulated @ correction, regulated @ M, -gain @ correction, -gain @ M)
+        rho = float(rate_weight)
+        if not (np.isfinite(rho) and rho >= 0):
+            raise InputError(f"rate weight must be a non-negative number, got {rate_weight}")
+        F = np.block([[Ad, Bd], [np.zeros((1, n)), np.ones((1, 1))]])
+        H = np.vstack([Bd * self.dt, [[self.dt]]])
+        T = np.zeros((n + 1, 1))
+        T[n, 0] = self.dt                                   # [x_k; b_k] = z_k + T u_k
+        Q_z, N_z = self._held_cost, self._held_cost @ T
+        R_z = T.T @ self._held_cost @ T + rho * self.dt
+        gain = np.asarray(control.dlqr(F, H, Q_z, R_z, N_z)[0])
+        K_x, K_b = gain[:, :n], gain[:, n:]
+        C_k = np.hstack([-self.dt * K_x @ correction, 1.0 - self.dt * K_b])
+        D_k = -self.dt * K_x @ M
+        hold = np.vstack([Bd, [[1.0]]])                     # xp_{k+1} gets B_d b_k; the state keeps b_k
+        A_k = scipy.linalg.block_diag(Ad @ correction, [[0.0]]) + hold @ C_k
+        B_k = np.vstack([Ad @ M, np.zeros((1, M.shape[1]))]) + hold @ D_k
+        return gain, (A_k, B_k, C_k, D_k)
+
+    def command_rate_std(self, matrices=None, Wd=None, Vd=None):
+        """Predicted steady std of the command rate (b_k - b_{k-1}) / dt [rad per unit tau] on
+        the design plant (`sampled_command_rate_std`).
+
+        Parameters
+        ----------
+        matrices : tuple, optional
+            A recursion (`regulator`); default this compensator's.
+        Wd, Vd : arrays, optional
+            Process and sensor noise covariances per sample driving the loop; default the
+            design's (what the filter assumes).
+        """
+        return sampled_command_rate_std(self.Ad, self.Bd, self.C, self.Wd if Wd is None else Wd,
+                                        self.Vd if Vd is None else Vd,
+                                        self.matrices if matrices is None else matrices, self.dt)
 
     def closed_loop_matrix(self, Ad=None, Bd=None, C=None):
         """Discrete closed-loop state matrix with a ZOH plant, state [x_k; xp_k].
@@ -613,9 +738,132 @@ class DiscreteCompensator:
         return np.block([[Ad + Bd @ D_k @ C, Bd @ C_k], [B_k @ C, A_k]])
 
 
+def sampled_command_rate_std(Ad, Bd, C, Wd, Vd, matrices, dt):
+    """Steady std of the command rate of a sampled plant run by a compensator recursion.
+
+    The loop x_{k+1} = A_d x_k + B_d b_k + w_k, y_k = C x_k + z_k, b_k = C_k s_k + D_k y_k,
+    s_{k+1} = A_k s_k + B_k y_k, with white w_k ~ (0, W_d) and z_k ~ (0, V_d), is extended by
+    b_{k-1}; the covariance Sigma of X = [x; s; b_{k-1}] solves the discrete Lyapunov equation
+    Sigma = F Sigma F' + G blockdiag(W_d, V_d) G', and the rate (b_k - b_{k-1}) / dt =
+    (h X + D_k z_k) / dt with h = [D_k C, C_k, -1] has variance (h Sigma h' + D_k V_d D_k') / dt^2.
+
+    Parameters
+    ----------
+    Ad : (n, n), Bd : (n, 1), C : (m, n), Wd : (n, n), Vd : (m, m) arrays
+        The sampled plant (any realization; the loop must be stable) and its noise per sample.
+    matrices : (A_k, B_k, C_k, D_k)
+        The compensator recursion (shapes (r, r), (r, m), (1, r), (1, m)).
+    dt : float
+        Sample step [tau].
+
+    Returns
+    -------
+    float
+        [rad per unit tau] (times omega_alpha: rad/s).
+    """
+    A_k, B_k, C_k, D_k = matrices
+    Bd = np.asarray(Bd, dtype=float).reshape(-1, 1)
+    n, r, m = Ad.shape[0], A_k.shape[0], C.shape[0]
+    F = np.zeros((n + r + 1, n + r + 1))
+    F[:n, :n], F[:n, n:n + r] = Ad + Bd @ D_k @ C, Bd @ C_k
+    F[n:n + r, :n], F[n:n + r, n:n + r] = B_k @ C, A_k
+    F[n + r, :n], F[n + r, n:n + r] = D_k @ C, C_k
+    G = np.zeros((n + r + 1, n + m))
+    G[:n, :n], G[:n, n:] = np.eye(n), Bd @ D_k
+    G[n:n + r, n:], G[n + r, n:] = B_k, D_k
+    radius = np.max(np.abs(np.linalg.eigvals(F)))
+    if not radius < 1.0:
+        raise ValueError(f"sampled loop not stable (spectral radius {radius:.6g})")
+    Sigma = scipy.linalg.solve_discrete_lyapunov(F, G @ scipy.linalg.block_diag(Wd, Vd) @ G.T)
+    h = np.hstack([D_k @ C, C_k, -np.ones((1, 1))])
+    variance = (h @ Sigma @ h.T + D_k @ Vd @ D_k.T).item()
+    return float(np.sqrt(max(variance, 0.0))) / dt
+
+
+# The rate-aware LQG's rule (`rate_weight_for_limit`): the predicted steady RMS command rate at
+# most the actuator's rate limit over RATE_LIMIT_SIGMAS (a 3-sigma rule: a Gaussian rate exceeds
+# it in 0.27 % of the samples); the rate weight found to this relative tolerance, the bracket
+# searched by factors of 10 from RATE_WEIGHT_START and given up beyond RATE_WEIGHT_MAX.
+RATE_LIMIT_SIGMAS = 3.0
+RATE_WEIGHT_RTOL = 0.02
+RATE_WEIGHT_START = 1.0
+RATE_WEIGHT_MIN, RATE_WEIGHT_MAX = 1e-8, 1e8
+
+
+def rate_weight_for_limit(sampled, rate_limit, Wd, Vd, sigmas=RATE_LIMIT_SIGMAS, rtol=RATE_WEIGHT_RTOL,
+                          omega_alpha=1.0):
+    """The smallest rate weight whose predicted RMS command rate is at most rate_limit / sigmas.
+
+    The prediction is `sampled_command_rate_std` of the sampled design plant and filter of
+    ``sampled`` with the rate-aware regulator of each weight, driven by W_d and V_d. The rate
+    falls as the weight grows (every case measured); the weight is bracketed by factors of 10
+    and then bisected geometrically.
+
+    Parameters
+    ----------
+    sampled : DiscreteCompensator
+        Of the paper LQG design (its plant, weights and filter; ``regulator`` gives each weight's).
+    rate_limit : float
+        The actuator's |d beta_c / dtau| limit [rad per unit tau].
+    Wd : (n, n) array
+        Process noise covariance per sample the prediction is driven by.
+    Vd : (m, m) array
+        Sensor noise covariance per sample.
+    sigmas : float
+        Limit over predicted RMS rate.
+    rtol : float
+        Relative width of the final bracket.
+    omega_alpha : float
+        [rad/s]: the error message gives rates in deg/s.
+
+    Returns
+    -------
+    float or None
+        rho; None when the paper LQG's own predicted rate already meets the rule.
+
+    Raises
+    ------
+    InputError
+        If no weight up to RATE_WEIGHT_MAX meets it (the unstable plant needs a faster command).
+    """
+    target = _positive(rate_limit, "rate limit") / sigmas
+
+    def meets(rho):
+        return sampled.command_rate_std(sampled.regulator(rho)[1], Wd, Vd) <= target
+
+    if meets(None):
+        return None
+    low, high = RATE_WEIGHT_START, RATE_WEIGHT_START
+    if meets(high):
+        while low > RATE_WEIGHT_MIN and meets(low):
+            high, low = low, low / 10.0
+        if low <= RATE_WEIGHT_MIN:
+            return high
+    else:
+        while not meets(high):
+            if high >= RATE_WEIGHT_MAX:
+                rate = sampled.command_rate_std(sampled.regulator(high)[1], Wd, Vd)
+                to_deg_s = np.degrees(omega_alpha)
+                raise InputError(
+                    f"lqg: no rate weight up to {RATE_WEIGHT_MAX:g} brings the predicted RMS command rate "
+                    f"(still {rate * to_deg_s:.4g} deg/s) to the rate limit / {sigmas:g} "
+                    f"({target * to_deg_s:.4g} deg/s); raise the actuator's rate limit, or set rate_weight "
+                    f"or rate_limit_deg_s: 0")
+            low, high = high, high * 10.0
+    while high > (1.0 + rtol) * low:
+        middle = np.sqrt(low * high)
+        if meets(middle):
+            high = middle
+        else:
+            low = middle
+    return float(high)
+
+
 def design(model, v_star, dt, outputs=MEASURED_OUTPUTS, q=DEFAULT_STATE_WEIGHT, r=DEFAULT_CONTROL_WEIGHT,
-           state_weight=DEFAULT_STATE_WEIGHT_CONVENTION, noise=None):
-    """The LQG compensator (paper Eq. 18-22) of ``model`` at v*, continuous and sampled at dt.
+           state_weight=DEFAULT_STATE_WEIGHT_CONVENTION, noise=None, rate_limit_deg_s=0.0, rate_weight=None,
+           rate_noise=None):
+    """The LQG compensator (paper Eq. 18-22) of ``model`` at v*, continuous and sampled at dt;
+    rate-aware (`rate_aware_design`) for an actuator with a rate limit.
 
     Parameters
     ----------
@@ -631,19 +879,48 @@ def design(model, v_star, dt, outputs=MEASURED_OUTPUTS, q=DEFAULT_STATE_WEIGHT, 
         Coordinates Q = q E is defined on (module docstring).
     noise : flutter_sim.plant.NoiseModel or mapping, optional
         What the Kalman filter assumes (default `DEFAULT_DESIGN_NOISE`).
+    rate_limit_deg_s : float
+        The actuator's |d beta_c / dt| limit [deg/s]; 0: none (the paper's LQG). With a limit
+        the rate weight is `rate_weight_for_limit`'s (the paper's LQG when it already meets it).
+    rate_weight : float, optional
+        rho > 0 of the rate-aware LQG, fixed by hand (then ``rate_limit_deg_s`` is not used).
+    rate_noise : flutter_sim.plant.NoiseModel or mapping, optional
+        The disturbances the predicted command rate of the rule is driven by (default ``noise``;
+        the controllers of `builtin` give the plant's own sensors and loads).
 
     Returns
     -------
     compensator.LinearCompensator
-        ``info``: ``state_weight``, ``q``, ``r``, ``truncation_bound``, ``n_dropped``.
+        ``info``: ``state_weight``, ``q``, ``r``, ``truncation_bound``, ``n_dropped``,
+        ``rate_weight`` (None: the paper's LQG); with a rate limit also ``rate_limit_deg_s``
+        and ``predicted_rate_rms_deg_s``.
     """
     continuous = design_for_model(model, v_star, dt, q, r, outputs, state_weight, noise)
-    A_c, B_c, C_c = continuous.compensator_matrices()
     reduced = control_model(model, _realization_for(state_weight))
+    limit = float(rate_limit_deg_s)
+    if not (np.isfinite(limit) and limit >= 0):
+        raise InputError(f"rate_limit_deg_s must be a non-negative number (0: none), got {rate_limit_deg_s!r}")
+    info = {"state_weight": state_weight, "q": float(q), "r": float(r),
+            "truncation_bound": reduced.truncation_bound, "n_dropped": reduced.n_dropped}
+    # The sampled form is evaluated lazily (speed scans use the continuous one), unless the
+    # rule needed it already.
+    discrete = lambda: DiscreteCompensator(continuous, dt).matrices  # noqa: E731
+    if rate_weight is None and limit > 0:
+        sampled = DiscreteCompensator(continuous, dt)
+        rate_model = _noise_model(noise if rate_noise is None else rate_noise)
+        Wd = process_noise_covariance(continuous.A, rate_model.process_intensity(reduced.model, v_star), dt)
+        Vd = rate_model.measurement_covariance(reduced.model, continuous.outputs)
+        omega_alpha = float(model.params.omega_alpha)
+        rate_weight = rate_weight_for_limit(sampled, np.radians(limit) / omega_alpha, Wd, Vd,
+                                            omega_alpha=omega_alpha)
+        discrete = sampled.regulator(rate_weight)[1]
+        predicted = sampled.command_rate_std(discrete, Wd, Vd)
+        info.update(rate_limit_deg_s=limit, predicted_rate_rms_deg_s=float(np.degrees(predicted) * omega_alpha))
+    if rate_weight is not None:
+        continuous = rate_aware_design(continuous, rate_weight)
+    info["rate_weight"] = continuous.rate_weight
+    A_c, B_c, C_c = continuous.compensator_matrices()
     return LinearCompensator(
         name="lqg", outputs=continuous.outputs, design_speed=float(v_star), dt=float(dt),
-        continuous=(A_c, B_c, C_c, np.zeros((1, B_c.shape[1]))),
-        discrete=lambda: DiscreteCompensator(continuous, dt).matrices,
-        info={"state_weight": state_weight, "q": float(q), "r": float(r),
-              "truncation_bound": reduced.truncation_bound, "n_dropped": reduced.n_dropped},
+        continuous=(A_c, B_c, C_c, np.zeros((1, B_c.shape[1]))), discrete=discrete, info=info,
         detail=continuous)
