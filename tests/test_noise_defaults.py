@@ -14,6 +14,7 @@ from flutter_sim.scenario import (Scenario, build_plant, free_stream_speed, plan
                                   scenario_model)
 from flutter_controller.builtin import make_controller
 from flutter_controller.simulation import simulate
+from test_graph import read_bag, trajectory
 from test_plant import QuasiSteadyModel
 
 
@@ -154,3 +155,30 @@ def test_default_lqg_respects_the_actuator_rate_limit_above_flutter(flap):
     plant = build_plant(scenario)
     simulate(scenario, make_controller({"name": "lqg", "rate_limit_deg_s": 0}, scenario), plant=plant)
     assert plant.limited_commands / scenario.n_steps > 0.3
+
+
+def test_lockstep_graph_with_turbulence_repeats_its_bytes_and_equals_the_offline_simulation(tmp_path):
+    """Two one-shot lock-step graph runs of the default scenario (wind-tunnel sensors, light
+    Dryden turbulence, actuator limits) with the rate-aware LQG and one seed: the same message
+    bytes on every loop topic (but for the controller's GID, run-specific, in the
+    controller_pinned event), and the bag equals the offline simulation exactly."""
+    from flutter_controller.launcher import run_scenario
+    scenario = Scenario(speed_ratio=1.1, duration_s=0.25, seed=5)
+    assert scenario.turbulence == "dryden" and scenario.flap_rate_limit_deg_s > 0
+    bags = []
+    for label in ("first", "second"):
+        summary = run_scenario(scenario, str(tmp_path / label), controller={"controller": "lqg"})
+        assert summary["steps"] == scenario.n_steps and summary["missed_steps"] == 0
+        bags.append(read_bag(summary["bag"]))
+    for topic in ("/flutter/measurement", "/flutter/state", "/flutter/flap_command", "/flutter/events"):
+        first, second = ([m.data for m, d in bag[topic] if getattr(d, "kind", "") != "controller_pinned"]
+                         for bag in bags)
+        assert sorted(first) == sorted(second), f"{topic}: message data differ between two runs with one seed"
+    states, measurements, commands, steps = trajectory(bags[0])
+    offline = simulate(scenario, make_controller("lqg", scenario))
+    assert states.shape == offline.state.shape  # the gust channel's states are in the state messages
+    np.testing.assert_array_equal(states, offline.state)
+    np.testing.assert_array_equal(measurements, offline.measurement)
+    assert steps == list(range(scenario.n_steps))
+    np.testing.assert_array_equal(commands, offline.flap_command)
+    assert np.any(offline.state[:, -1] != 0)  # the gust reached the plant
