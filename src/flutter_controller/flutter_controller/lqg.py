@@ -45,6 +45,14 @@ noise is the per-sample V_d, and the Kalman filter runs in filter (current-estim
 the command answering y_k uses y_k itself. `design` returns both as one
 `compensator.LinearCompensator`, which the offline simulation and the ROS controller node run.
 
+Rate-aware LQG (`rate_aware_design`, for an actuator with a rate limit): the plant augmented
+with the flap command as an integrator state, beta_c' = u, the LQR on [x; beta_c] with
+J = integral(x' Q x + r beta_c^2 + rho u^2), the same Kalman filter, and the compensator's output
+the integrated command (smooth by design; rho -> 0 gives back the paper's loop). `design` picks
+rho by `rate_weight_for_limit`: the smallest rho whose predicted steady RMS command rate (a
+discrete Lyapunov equation of the sampled loop, `sampled_command_rate_std`) is at most the rate
+limit / 3.
+
 Riccati equations are solved by python-control (``control.lqr``, ``control.lqe``,
 ``control.dlqr``) and scipy (``scipy.linalg.solve_discrete_are``).
 """
