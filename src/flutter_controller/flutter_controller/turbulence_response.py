@@ -15,7 +15,8 @@ from .simulation import simulate
 
 DEFAULT_SPEED_RATIO = 0.95
 DEFAULT_DURATION_S = 20.0
-# (label, controller spec): open loop and the LQG in two state-weight conventions.
+# (label, controller spec): open loop and the controller's LQG in two state-weight conventions
+# (rate-aware on a scenario whose actuator has a rate limit, as by default: `builtin`).
 DEFAULT_LOOPS = (("open", "none"), ("lqg", "lqg"), ("lqg structural", {"name": "lqg", "state_weight": "structural"}))
 SIGNALS = ("plunge", "pitch", "flap", "flap_command")
 
