@@ -1,7 +1,11 @@
-"""Checks the launcher makes before any process starts (issue 12): the bag directory."""
+"""Checks the launcher makes before any process starts (issue 12): the bag directory; and what
+the command line costs before it starts them (issue 11: no scipy, python-control or rclpy)."""
 import contextlib
+import json
 import os
 import subprocess
+import sys
+import textwrap
 
 import pytest
 
@@ -88,3 +92,24 @@ def test_a_disk_that_fills_up_mid_run_ends_it_with_one_line_and_repair_recovers_
         assert reader.get_summary() is not None
         measurements = sum(1 for _, channel, _ in reader.iter_messages() if channel.topic == "/flutter/measurement")
     assert 0 < measurements < scenario.n_steps, summary
+
+
+LAUNCH_PATH = textwrap.dedent("""
+    import json, sys
+    from flutter_controller.cli.main import build_parser
+    from flutter_controller.cli.launch import resolve_run
+    from flutter_controller.launcher import check_bag_directory, run_parameters
+
+    args = build_parser("launch").parse_args(["launch", "--duration", "1", "--speed-ratio", "1.1"])
+    scenario, plant, controller, recorder, command = resolve_run(args)
+    run_parameters(scenario, "/tmp/unused_bag", plant, controller, recorder)
+    heavy = sorted(name for name in ("scipy", "control", "matplotlib", "rclpy") if name in sys.modules)
+    print(json.dumps(heavy))
+""")
+
+
+def test_the_launch_command_starts_its_processes_without_importing_scipy_control_or_rclpy():
+    # Everything `flutter launch` does before it starts the nodes (argument parsing, the
+    # scenario's validation, each node's parameters): a cold run's first 0.5-2 s were these imports.
+    out = subprocess.run([sys.executable, "-c", LAUNCH_PATH], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == []

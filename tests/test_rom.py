@@ -133,6 +133,24 @@ def test_cache_reuses_and_rebuilds_on_changed_settings(tmp_path):
     assert len(list(tmp_path.glob("rom-*.npz"))) == 2
 
 
+def test_concurrent_requests_for_a_missing_rom_build_it_once(tmp_path):
+    import threading
+
+    one_build = ArmaSource()
+    reference = rom.cached_rom(one_build, SMALL_GRID, directory=tmp_path / "reference")
+    source, results = ArmaSource(), []
+    requests = [threading.Thread(target=lambda: results.append(rom.cached_rom(source, SMALL_GRID, directory=tmp_path)))
+                for _ in range(3)]
+    for request in requests:
+        request.start()
+    for request in requests:
+        request.join()
+    # One build (as many source simulations as a single build), the other two loaded it.
+    assert len(results) == 3 and source.calls == one_build.calls > 0
+    for result in results:
+        np.testing.assert_array_equal(result.arma_a, reference.arma_a)
+
+
 @pytest.fixture(scope="session")
 def karpel_roms():
     return rom.get_roms(preset("karpel1981"), FLAP_KINDS, mach=0.0, progress=False)

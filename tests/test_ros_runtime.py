@@ -260,12 +260,15 @@ def test_child_environment_is_an_allow_list_of_the_callers():
     env = ros_environment(17, base_env={**LEAKY_CALLER, **kept, "UNRELATED": "1"}, root=ROOT)
     project_set = {"PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE",
                    "ROS_DOMAIN_ID", INHERITED_DOMAIN_VARIABLE, "RMW_IMPLEMENTATION", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                   "FASTRTPS_DEFAULT_PROFILES_FILE", "SKIP_DEFAULT_XML_FILE"}
+                   "FASTRTPS_DEFAULT_PROFILES_FILE", "SKIP_DEFAULT_XML_FILE", "OPENBLAS_NUM_THREADS"}
     assert set(env) == set(kept) | project_set
     assert {name: env[name] for name in kept if name != "PYTHONPATH"} == {k: v for k, v in kept.items() if k != "PYTHONPATH"}
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == project_paths(ROOT).dds_profile
     assert (env["SKIP_DEFAULT_XML_FILE"], env["ROS_DOMAIN_ID"], env["RMW_IMPLEMENTATION"]) == ("1", "17", "rmw_fastrtps_cpp")
     assert env["AMENT_PREFIX_PATH"].split(os.pathsep)[-1] == project_paths(ROOT).venv  # the caller's /opt/ros is gone
+    assert env["OPENBLAS_NUM_THREADS"] == "1"
+    # A caller's own thread count is kept (every process of the run then shares it).
+    assert ros_environment(17, base_env={"OPENBLAS_NUM_THREADS": "2"}, root=ROOT)["OPENBLAS_NUM_THREADS"] == "2"
 
 
 def _socket_inodes(pid):

@@ -85,3 +85,20 @@ def test_bad_turbulence_input():
         turbulence.shaping_filter("kolmogorov", SIGMA, SCALE, SPEED)
     with pytest.raises(InputError, match="scale"):
         turbulence.shaping_filter("dryden", SIGMA, 0.0, SPEED)
+
+
+@pytest.mark.parametrize("numerator, denominator", [
+    ((0.7, 1.3), (0.04, 0.4, 1.0)),                    # the Dryden form
+    ((2.0, 0.5, -0.1), (3.0, 1.0, 0.2, 0.01)),         # non-monic, third order
+    ((5.0,), (1.0, 0.0, 2.0)),                         # numerator shorter than the order
+])
+def test_controllable_canonical_form_is_scipys_tf2ss_bit_for_bit(numerator, denominator):
+    A, B, C = turbulence.controllable_canonical_form(numerator, denominator)
+    A_ref, B_ref, C_ref, D_ref = scipy.signal.tf2ss(numerator, denominator)
+    assert np.array_equal(A, A_ref) and np.array_equal(B, B_ref) and np.array_equal(C, C_ref)
+    assert np.all(D_ref == 0.0)
+
+
+def test_controllable_canonical_form_refuses_a_proper_transfer_function():
+    with pytest.raises(ValueError, match="not strictly proper"):
+        turbulence.controllable_canonical_form((1.0, 2.0), (1.0, 3.0))

@@ -36,30 +36,13 @@ from rclpy.node import Node
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
-    CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, lean_node_options, load_world_request, run_node,
-    scenario_and_parameters, split_scenario_parameters,
+    CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
+    lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
 
 #: Longest single wait for a measurement, and the longest the executor waits for a turn [ns].
 EXECUTOR_TURN_NS = 20_000_000
-CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": LOCKSTEP,
-                       "command_readers": 1, "realtime_priority": 70}
-
-
-def controller_spec(parameters):
-    """The `make_controller` spec of the node's ``controller`` and ``controller_options_json``.
-
-    Raises
-    ------
-    InputError
-        If the options are not a JSON object.
-    """
-    from flutter_sim.errors import parse_json_object
-
-    text = parameters.get("controller_options_json", CONTROLLER_DEFAULTS["controller_options_json"])
-    options = parse_json_object(text, "flutter_controller: controller_options_json")
-    return dict(options, name=parameters.get("controller", CONTROLLER_DEFAULTS["controller"]))
 
 
 class ControllerNode(Node):

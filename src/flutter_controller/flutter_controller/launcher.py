@@ -35,7 +35,10 @@ import yaml
 from flutter_sim import ros_runtime, topics
 from flutter_sim.errors import InputError, RunFailed
 from flutter_sim.inputs import load_yaml_file
-from flutter_sim.ros.common import BAG_WRITE_FAILED_STATUS, CONTROLLER_FAILED_STATUS, CONTROLLER_LOST_STATUS
+from flutter_sim.ros.common import (
+    BAG_WRITE_FAILED_STATUS, CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, CONTROLLER_LOST_STATUS, PLANT_DEFAULTS,
+    RECORDER_DEFAULTS, controller_spec,
+)
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -284,6 +287,7 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
         controller_name = f"external {shlex.join(controller_command)!r}"
     supervisor.start(CONTROLLER, list(controller_command))
     supervisor.start(PLANT, node_command(PLANT, parameter_file(PLANT, plant_parameters)))
+    seen = {"spawned": time.time(), "controller_ready": None, "bag_final": None}
     running = "running (" + ", ".join(f"{name} pid {child.pid}" for name, child in supervisor.children.items()) + ")"
     # Said once the controller is built (its publisher made the recorder ready): a controller
     # that fails on bad input leaves one line, its error.
@@ -291,19 +295,25 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
     announced = False
 
     deadline = time.monotonic() + discovery_timeout_s + timeout_s
+    recorder = supervisor.children.get(RECORDER)
     while supervisor.running(PLANT):
         if not announced and (ready_file is None or os.path.exists(ready_file)):
+            seen["controller_ready"] = time.time()
             report(running)
             announced = True
-        # The recorder exits 0 by itself once it has the end event (maybe before the plant).
-        if recorder_parameters is not None and supervisor.children[RECORDER].poll() == BAG_WRITE_FAILED_STATUS:
+        if recorder is not None and recorder.poll() == BAG_WRITE_FAILED_STATUS:
             supervisor.stop([PLANT, CONTROLLER])
             summary = _read_summary(plant_parameters["summary_file"])
             cause = supervisor.log_tail(RECORDER, lines=1).removeprefix("flutter_recorder: error: ")
             raise RunFailed(f"{cause}; run stopped at step {summary['steps'] if summary else 0}")
-        if recorder_parameters is not None and supervisor.children[RECORDER].poll() not in (None, 0):
-            raise InputError(f"recorder failed with status {supervisor.children[RECORDER].returncode}: "
+        if recorder is not None and recorder.poll() not in (None, 0):
+            raise InputError(f"recorder failed with status {recorder.returncode}: "
                              f"{supervisor.log_tail(RECORDER)} (logs in {run_dir})")
+        if recorder is not None and recorder.poll() == 0:
+            # The recorder exits 0 by itself once its bag holds everything the plant's end event
+            # announced, and has finalized it: the run is recorded, the plant need not linger.
+            seen["bag_final"] = time.time()
+            break
         # Status 2 is a node's bad-input exit (run_node): the loop cannot run.
         controller_status = supervisor.children[CONTROLLER].poll()
         if controller_status == 2:
@@ -323,25 +333,46 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
         supervisor.wait(PLANT, CHILD_POLL_S)
     if not announced:
         report(running)
-    plant_status = supervisor.children[PLANT].returncode
+    plant_status = supervisor.children[PLANT].poll()
     controller_status = supervisor.children[CONTROLLER].poll()
     if controller_status is not None or plant_status == CONTROLLER_LOST_STATUS:
         # The controller ended, or left the graph, before the plant did.
         _controller_failed(supervisor, run_dir, bag, plant_parameters["summary_file"],
                            controller_name, controller_status)
-    if plant_status != 0:
+    result = _read_summary(plant_parameters["summary_file"])
+    if plant_status == 2:
+        # Bad input the plant found (e.g. a scenario without open-loop flutter): its one line.
+        supervisor.stop_all(last=(RECORDER,))
+        if bag is not None and result is None:  # it never ran: nothing recorded
+            shutil.rmtree(bag, ignore_errors=True)
+        raise InputError(f"plant failed: {supervisor.log_tail(PLANT, lines=1)}")
+    if plant_status not in (None, 0):
         raise InputError(f"plant exited with status {plant_status}: {supervisor.log_tail(PLANT)} "
                          f"(logs in {run_dir})")
     report("finalizing bag")
-    if recorder_parameters is not None and supervisor.wait(RECORDER, 10.0) is None:
+    if recorder is not None and supervisor.wait(RECORDER, 10.0) is None:
         supervisor.stop([RECORDER])
-    supervisor.stop([CONTROLLER])
+    # Plant (if still lingering) and controller together: the bag is final already.
+    supervisor.stop([PLANT, CONTROLLER])
     result = _read_summary(plant_parameters["summary_file"])
     if result is None or not result.get("ended"):
         # Status 0 without the end: the plant was stopped from outside (SIGTERM, SIGINT).
         raise InputError(f"plant stopped before the scenario ended (logs in {run_dir})")
     result["bag"] = bag
+    result["phases_s"] = _phases(seen, result["timeline_unix_s"], time.time())
     return result
+
+
+def _phases(seen, plant, stopped):
+    """Where a one-shot run's wall time went [s]: the plant's and the controller's start-up
+    from the processes' start (in parallel), the start barrier after both, the loop, the bag's
+    finalization after the end event, stopping the children."""
+    ready = seen["controller_ready"] or plant["built"]
+    end = seen["bag_final"] or stopped
+    return {"plant_built_s": plant["built"] - seen["spawned"], "controller_ready_s": ready - seen["spawned"],
+            "start_barrier_s": plant["started"] - max(plant["built"], ready),
+            "loop_s": plant["ended"] - plant["started"], "bag_final_s": end - plant["ended"],
+            "stop_s": stopped - end}
 
 
 def _read_summary(path):
@@ -446,11 +477,7 @@ def graph_parameters(config, overrides, source="config"):
     """
     from dataclasses import fields
 
-    from flutter_sim.ros.plant_node import PLANT_DEFAULTS
-    from flutter_sim.ros.recorder_node import RECORDER_DEFAULTS
     from flutter_sim.scenario import Scenario
-
-    from .controller_node import CONTROLLER_DEFAULTS
 
     scenario_keys = {field.name for field in fields(Scenario)}
     own_keys = {NODE_NAMES[PLANT]: set(PLANT_DEFAULTS), NODE_NAMES[CONTROLLER]: set(CONTROLLER_DEFAULTS),
@@ -510,14 +537,9 @@ def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, c
     dict
         See :func:`run_graph`.
     """
-    from flutter_sim.scenario import plant_speed
-
-    from .controller_node import controller_spec
-
-    # Build (or load) the model and the open-loop flutter speed here once: the plant and the
-    # controller then find the ROM in the cache instead of both building it at the same time,
-    # and a scenario without flutter fails before any process starts.
-    plant_speed(scenario)
+    # No model here: the nodes load (or, the first time, build) it themselves while they start,
+    # in parallel; this process stays light (no scipy, no rclpy). A scenario without open-loop
+    # flutter makes the plant exit with its one-line error (status 2).
     if controller_command is not None:
         check_controller_command(controller_command)
     if controller_command is None:
@@ -593,10 +615,6 @@ def run_parameters(scenario, bag, plant=None, controller=None, recorder=None, co
     timeout_s : float
         Generous for a slow machine, bounded when every step waits out its timeout [s].
     """
-    from flutter_sim.ros.plant_node import PLANT_DEFAULTS
-
-    from .controller_node import CONTROLLER_DEFAULTS
-
     plant = dict(plant or {})
     controller = dict(controller or {})
     mode = plant.get("mode", controller.get("mode", PLANT_DEFAULTS["mode"]))

@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass
 from typing import Callable, Optional
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .aero.registry import DEFAULT_SOURCE
 
@@ -105,6 +104,8 @@ def _dominant_dof_names(shapes, labels=None):
 
     ``labels`` name the DOFs (default: plunge, pitch, flap for three, ``dof<i>`` otherwise).
     """
+    from scipy.optimize import linear_sum_assignment  # here: importing this module stays numpy-only
+
     weights = np.abs(shapes) / np.linalg.norm(shapes, axis=1, keepdims=True)
     rows, cols = linear_sum_assignment(-weights)
     names = [None] * len(shapes)
@@ -125,6 +126,8 @@ def match_branches(previous, candidates):
         True when every match is closer than ``_AMBIGUITY_RATIO`` times the distance from the
         previous eigenvalue to any other candidate.
     """
+    from scipy.optimize import linear_sum_assignment
+
     distance = np.abs(candidates[None, :] - previous[:, None])
     rows, cols = linear_sum_assignment(distance)
     matched = candidates[cols]

@@ -36,9 +36,11 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-import scipy.linalg
 
 from .errors import InputError
+
+# scipy is imported where it is used: importing this module (the CLI validating a scenario)
+# costs numpy only; scipy.signal alone takes 0.7-1.7 s to import on the project's machine.
 
 MEASURED_OUTPUTS = ("plunge", "pitch", "flap")
 
@@ -222,6 +224,8 @@ def measurement_scale(model):
 
 def zoh_discretize(A, B, dt):
     """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) -> (A_d, B_d)."""
+    import scipy.linalg
+
     n, p = B.shape
     augmented = np.zeros((n + p, n + p))
     augmented[:n, :n], augmented[:n, n:] = A, B
@@ -248,6 +252,8 @@ def process_noise_covariance(A, intensity, dt):
         W (a float means W = intensity * I).
     dt : float
     """
+    import scipy.linalg
+
     n = A.shape[0]
     W = intensity * np.eye(n) if np.ndim(intensity) == 0 else np.asarray(intensity, dtype=float)
     block = np.zeros((2 * n, 2 * n))
@@ -340,6 +346,8 @@ class DiscretePlant:
             self.B_d, self.B_gust_d = B_d[:, 0].copy(), B_d[:, 1].copy()
             force_matrix = np.hstack([force_matrix, np.zeros((3, A.shape[0] - n_model))]) + gust_forces
             if W is not None:
+                import scipy.linalg
+
                 W = scipy.linalg.block_diag(W, np.zeros((A.shape[0] - n_model,) * 2))
         self.n_states = A.shape[0]
         self.C = np.hstack([np.asarray(model.measurement_matrix(MEASURED_OUTPUTS), dtype=float),

@@ -25,6 +25,7 @@ of them changes. The source is chosen by name (``aero``, `flutter_sim.aero.regis
 module knows no particular solver.
 """
 from dataclasses import asdict, dataclass, field, replace
+import fcntl
 import hashlib
 import itertools
 import json
@@ -33,7 +34,6 @@ import tempfile
 import zipfile
 
 import numpy as np
-from scipy import signal
 
 from .aero.registry import DEFAULT_SOURCE, make_source
 from .aero.source import Motion
@@ -225,6 +225,8 @@ def arma_state_space(arma_a, arma_b):
 
 def simulate_discrete(a, b, c, d, u):
     """Free-run response from rest of a discrete state-space system to inputs u (n, m) -> (n, p)."""
+    from scipy import signal
+
     _, y, _ = signal.dlsim((a, b, c, d, 1.0), np.asarray(u, float))
     return y
 
@@ -513,19 +515,40 @@ def cached_rom(source, settings=TrainingSettings(), directory=None, rebuild=Fals
     if channel not in (None, "gust"):
         raise ValueError(f"unknown ROM channel {channel!r}")
     path, key_settings = cache_path(source, settings, directory, channel)
-    if not rebuild and os.path.exists(path):
-        try:
-            rom = AeroROM.load(path)
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise InputError(f"corrupt ROM cache file {path} (not a readable ROM artifact: "
-                             f"{type(exc).__name__}); delete it to rebuild the ROM") from None
-        if rom.settings == key_settings:
-            return rom
-    rom = build_rom(source, settings) if channel is None else build_gust_rom(source, settings)
-    rom.save(path)
+    rom = None if rebuild else _cached_artifact(path, key_settings)
+    if rom is not None:
+        return rom
+    # Processes that need the same missing ROM at once (the plant and the controller node of a
+    # run) build it once: the others wait for this lock, then load what the first one saved.
+    with open(_build_lock_path(path), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rom = None if rebuild else _cached_artifact(path, key_settings)
+        if rom is None:
+            rom = build_rom(source, settings) if channel is None else build_gust_rom(source, settings)
+            rom.save(path)
     # What every later run loads: a run that built the ROM must use the same bits (measured: the
     # in-memory fit and its saved copy gave lock-step bags that differ from the offline run).
     return AeroROM.load(path)
+
+
+def _build_lock_path(path):
+    """Lock file of the build of the artifact `path`: in a private directory of this user under
+    the temporary directory (the cache directory holds artifacts only)."""
+    directory = os.path.join(tempfile.gettempdir(), f"flutter_rom_builds-{os.getuid()}")
+    os.makedirs(directory, mode=0o700, exist_ok=True)
+    return os.path.join(directory, os.path.basename(path) + ".lock")
+
+
+def _cached_artifact(path, key_settings):
+    """The ROM saved at `path` if it exists and has `key_settings`, else None."""
+    if not os.path.exists(path):
+        return None
+    try:
+        rom = AeroROM.load(path)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(f"corrupt ROM cache file {path} (not a readable ROM artifact: "
+                         f"{type(exc).__name__}); delete it to rebuild the ROM") from None
+    return rom if rom.settings == key_settings else None
 
 
 def training_source(params, flap_kind, mach=0.0, aero=DEFAULT_SOURCE, **options):

@@ -24,10 +24,11 @@ distance the gust front has travelled past the leading edge, H the gust gradient
 import math
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 from .errors import InputError
+
+# scipy is imported where it is used: importing this module (the CLI validating a scenario)
+# costs numpy only; scipy.signal alone takes 0.7-1.7 s to import on the project's machine.
 
 TURBULENCE_KINDS = ("none", "dryden", "von_karman")
 KNOT_M_S = 1852.0 / 3600.0
@@ -83,8 +84,34 @@ def shaping_filter(kind, sigma, scale, speed):
         n = len(_VON_KARMAN_DENOMINATOR) - 1
         numerator = [c * T ** (len(_VON_KARMAN_NUMERATOR) - 1 - i) for i, c in enumerate(_VON_KARMAN_NUMERATOR)]
         denominator = [c * T ** (n - i) for i, c in enumerate(_VON_KARMAN_DENOMINATOR)]
-    A, B, C, D = scipy.signal.tf2ss(gain * np.asarray(numerator), denominator)
-    assert np.allclose(D, 0.0)
+    return controllable_canonical_form(gain * np.asarray(numerator), denominator)
+
+
+def controllable_canonical_form(numerator, denominator):
+    """(A, B, C) of a strictly proper SISO transfer function num(s) / den(s), coefficients in
+    descending powers of s: the controller canonical form ``scipy.signal.tf2ss`` returns (same
+    arithmetic, so the same bits; written out so that a plant with turbulence does not import
+    scipy.signal, which costs its process 0.7-1.7 s of start-up on the project's machine).
+
+    Parameters
+    ----------
+    numerator : (m,) array_like, m < n + 1
+    denominator : (n + 1,) array_like, leading coefficient non-zero
+
+    Returns
+    -------
+    A (n, n), B (n, 1), C (1, n)
+    """
+    den = np.asarray(denominator, dtype=float)
+    num = np.asarray(numerator, dtype=float) / den[0]
+    den = den / den[0]
+    n = den.size - 1
+    if num.size > n:
+        raise ValueError(f"transfer function not strictly proper ({num.size} numerator, {den.size} "
+                         f"denominator coefficients)")
+    A = np.vstack([-den[None, 1:], np.eye(n - 1, n)])
+    B = np.eye(n, 1)
+    C = np.hstack([np.zeros(n - num.size), num])[None, :]
     return A, B, C
 
 
@@ -125,6 +152,8 @@ class GustGenerator:
     """
 
     def __init__(self, kind, sigma, scale, speed, dt_s, seed=0):
+        import scipy.linalg
+
         from .plant import covariance_factor, process_noise_covariance
 
         A, B, self._C = shaping_filter(kind, sigma, scale, speed)

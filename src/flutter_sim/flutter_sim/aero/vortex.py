@@ -50,8 +50,6 @@ convolution): a whole history is computed without a Python loop, at a cost per s
 O(wake vortices) whatever its length.
 """
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 from flutter_sim.aero.source import Motion, check_motion_step
 from flutter_sim.errors import InputError
@@ -314,6 +312,8 @@ class _Lattice:
         # K Gamma^n = upwash u^n - wake_0 sigma^{n-1} - sum_{j>=1} wake_j shed^{n-j},
         # K = bound - wake_0 1^T. Only sigma = 1^T Gamma and the six functionals of Gamma are
         # needed, so K is solved from the left for those seven rows (cost N^2 + N M, not N^2 M).
+        import scipy.linalg  # here: the registry imports this module to check a scenario (numpy only)
+
         lu = scipy.linalg.lu_factor(bound - np.outer(wake[:, 0], np.ones(x_colloc.size)))
         rows = scipy.linalg.lu_solve(lu, np.vstack([np.ones(x_vortex.size), functionals]).T, trans=1).T
         sigma_row, load_rows = rows[0], rows[1:]                   # (N,), (6, N)
@@ -335,6 +335,8 @@ class _Lattice:
 
         ``gust``: optional (sample times s, u_g at the leading edge), interpolated linearly.
         """
+        import scipy.signal
+
         n = inputs.shape[0]
         sigma_forcing = inputs @ self.sigma_input
         load_forcing = inputs @ self.load_input.T

@@ -8,9 +8,12 @@ node modules import from (no node module imports another).
   ROS parameters named like its fields;
 - :func:`split_scenario_parameters`, :func:`load_world_request`: a run loaded through the
   ``LoadWorld`` service of a graph that stays up;
-- the run modes :data:`LOCKSTEP`, :data:`REALTIME`; :func:`parse_event_detail`.
+- the run modes :data:`LOCKSTEP`, :data:`REALTIME`; :func:`parse_event_detail`;
+- each node's own ROS parameters and their defaults (:data:`PLANT_DEFAULTS`,
+  :data:`CONTROLLER_DEFAULTS`, :data:`RECORDER_DEFAULTS`) and :func:`controller_spec`, so that
+  the launcher checks a run's parameters without importing a node module (and rclpy).
 
-rclpy is imported inside the functions, so this module imports without ROS.
+rclpy is imported inside the functions, so this module imports without ROS (and without numpy).
 """
 import os
 import signal
@@ -23,6 +26,27 @@ REALTIME = "realtime"
 MODES = (LOCKSTEP, REALTIME)
 # Parameters every rclpy node may carry.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+#: The plant node's own parameters and their defaults (besides the scenario fields).
+PLANT_DEFAULTS = {
+    "mode": LOCKSTEP,
+    "autostart": True,
+    "step_timeout_s": 1.0,
+    "discovery_timeout_s": 30.0,
+    "wait_for_controller": True,
+    "wait_for_recorder": False,
+    "wait_for_file": "",
+    "start_settle_s": 0.0,
+    "summary_file": "",
+    "realtime_priority": 80,
+    "realtime_cpus": [-1],   # -1: leave the CPU affinity alone (a ROS integer array cannot be empty)
+}
+#: The controller node's own parameters and their defaults (besides the scenario fields).
+CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": LOCKSTEP,
+                       "command_readers": 1, "realtime_priority": 70}
+#: The recorder node's parameters with defaults of their own (``chunk_bytes`` None: the writer's).
+RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0}
 
 
 #: Exit status of a controller node whose controller failed (raised, answered None or a
@@ -157,6 +181,22 @@ def lean_node_options():
 
     return {"start_parameter_services": False,
             "parameter_overrides": [Parameter("start_type_description_service", value=False)]}
+
+
+def controller_spec(parameters):
+    """The `flutter_controller.builtin.make_controller` spec of a controller node's
+    ``controller`` and ``controller_options_json`` parameters.
+
+    Raises
+    ------
+    InputError
+        If the options are not a JSON object.
+    """
+    from flutter_sim.errors import parse_json_object
+
+    text = parameters.get("controller_options_json", CONTROLLER_DEFAULTS["controller_options_json"])
+    options = parse_json_object(text, "flutter_controller: controller_options_json")
+    return dict(options, name=parameters.get("controller", CONTROLLER_DEFAULTS["controller"]))
 
 
 def check_mode(mode, node_name):

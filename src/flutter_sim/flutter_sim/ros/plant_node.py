@@ -36,7 +36,7 @@ its commands have every reader, so the graph events alone say when the loop is c
 
 ROS parameters: every field of :class:`flutter_sim.scenario.Scenario` (``preset``, ``flap``,
 ``speed_ratio``, ``duration_s``, ...; unset ones take the scenario defaults) and the keys of
-:data:`PLANT_DEFAULTS`; ``summary_file`` is the JSON summary written at the end (steps, missed
+:data:`flutter_sim.ros.common.PLANT_DEFAULTS`; ``summary_file`` is the JSON summary written at the end (steps, missed
 steps, rejected commands, wall time, measurement-to-command latency percentiles, memory growth).
 
 Run: ``python -m flutter_sim.ros.plant_node --ros-args --params-file plant.yaml``.
@@ -51,25 +51,12 @@ from rclpy.node import Node
 from flutter_sim import topics
 from flutter_sim.ros import commands as verdicts
 from flutter_sim.ros.common import (
-    CONTROLLER_LOST_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, lean_node_options, load_world_request, run_node,
+    CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, lean_node_options, load_world_request, run_node,
     scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait, endpoint_gid
 from flutter_sim.ros.realtime import GcWatch, LatencyHistogram, StepClock, configure_realtime
 
-PLANT_DEFAULTS = {
-    "mode": LOCKSTEP,
-    "autostart": True,
-    "step_timeout_s": 1.0,
-    "discovery_timeout_s": 30.0,
-    "wait_for_controller": True,
-    "wait_for_recorder": False,
-    "wait_for_file": "",
-    "start_settle_s": 0.0,
-    "summary_file": "",
-    "realtime_priority": 80,
-    "realtime_cpus": [-1],   # -1: leave the CPU affinity alone (a ROS integer array cannot be empty)
-}
 #: Parameters a LoadWorld request may set besides the scenario fields.
 LOADABLE_PARAMETERS = ("step_timeout_s", "summary_file")
 RECORDER_NODE_NAME = "flutter_recorder"
@@ -150,6 +137,9 @@ class PlantNode(Node):
         self.sim_state = self.SimulationState.STATE_LOADING_WORLD
         self.commands_wait = SubscriptionWait(self, self.command_sub, with_publisher=True)
         self.intruders = {}             # GID -> "node namespace/name" of rejected publishers
+        # Wall-clock times [s since the epoch] of the run's phases, for the launcher's breakdown
+        # of a run's wall time: scenario built, first step published, end event out.
+        self.timeline = {"built": time.time(), "started": None, "ended": None}
 
     def load_scenario(self, scenario, options):
         """Build the plant of `scenario` (model and ROM from the cache when there)."""
@@ -237,6 +227,7 @@ class PlantNode(Node):
                            f"controller_gid={','.join(gid.hex() for gid in controller) or 'none'} "
                            f"publisher={','.join(controller.values()) or 'none'}")
         self.t0_ns = time.monotonic_ns()
+        self.timeline["started"] = time.time()
         self.publish_step()
 
     # -- one step ----------------------------------------------------------------------------
@@ -486,6 +477,7 @@ class PlantNode(Node):
             "realtime_setup": self.realtime_setup,
             # Resident memory from step 1000 to the last step: flat if nothing grows with the steps.
             "rss_growth_bytes": None if self.rss_after_start is None else self.rss_at_end - self.rss_after_start,
+            "timeline_unix_s": dict(self.timeline),
             "scenario": self.scenario.as_dict(),
         }
 
@@ -498,6 +490,7 @@ class PlantNode(Node):
         """
         self.ended = True
         self.stop_loop_clock()
+        self.timeline["ended"] = time.time()
         self.rss_at_end = _rss_bytes()
         counts = self.commands.counts
         self.write_summary()  # before the end event: whoever waits for it finds the summary
@@ -667,6 +660,7 @@ class PlantNode(Node):
         except InputError as exc:
             return self._result(response, response.RESOURCE_PARSE_ERROR, str(exc))
         self.reset_run(announce=False)
+        self.timeline = {"built": time.time(), "started": None, "ended": None}
         self.sim_state = self.SimulationState.STATE_STOPPED
         self.get_logger().info(f"loaded {scenario.flap} v*={self.v_star:.6g}")
         response.world.name = f"{scenario.flap} v*={self.v_star:.6g} seed={scenario.seed}"

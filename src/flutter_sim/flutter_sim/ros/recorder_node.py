@@ -50,7 +50,7 @@ from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
-    BAG_WRITE_FAILED_STATUS, ShutdownRequested, lean_node_options, parse_event_detail, run_node,
+    BAG_WRITE_FAILED_STATUS, RECORDER_DEFAULTS, ShutdownRequested, lean_node_options, parse_event_detail, run_node,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, PublisherTake, endpoint_gid
 
@@ -58,7 +58,6 @@ PLANT_NODE_NAME = "flutter_plant"
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 #: Longest wait for the graph to name the node of a new event writer [s].
 NODE_NAME_WAIT_S = 2.0
-RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0}
 # Expected count per topic after the end event, from the event's key=value detail.
 END_DETAIL_KEYS = {
     topics.MEASUREMENT.name: "measurements",
