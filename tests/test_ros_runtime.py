@@ -439,3 +439,49 @@ def test_runs_of_earlier_versions_in_the_shared_directory_are_kept_off_our_domai
     finally:
         for fd in held.values():
             os.close(fd)
+
+
+def _stranger_profile(tmp_path, participant_id, announces_to_the_peer_list):
+    """The project's profile for a participant that takes `participant_id` (outside the peer
+    list, ids 0-7); with `announces_to_the_peer_list` False it has no initial peers of its own
+    (what a participant relying on multicast discovery looks like on loopback)."""
+    with open(project_paths(ROOT).dds_profile, encoding="utf-8") as file:
+        profile = file.read()
+    profile = profile.replace("<rtps>", f"<rtps>\n        <participantID>{participant_id}</participantID>", 1)
+    if not announces_to_the_peer_list:
+        start, end = profile.index("<initialPeersList>"), profile.index("</initialPeersList>")
+        profile = profile[:start] + profile[end + len("</initialPeersList>"):]
+    path = tmp_path / f"participant{participant_id}.xml"
+    path.write_text(profile)
+    return str(path)
+
+
+def _heard_within(child, text, timeout_s):
+    with selectors.DefaultSelector() as selector:
+        selector.register(child.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if selector.select(timeout=deadline - time.monotonic()):
+                line = child.stdout.readline()
+                if text in line:
+                    return True
+                if not line:
+                    return False
+    return False
+
+
+def test_discovery_reaches_only_the_peer_list_of_the_domain(tmp_path, ros_env, spawn):
+    talker = spawn([sys.executable, "-c", TALKER, "talker"], env=ros_env)
+    # Control: a participant at id 20 that announces itself to the peer list (ids 0-7) finds
+    # the talker and hears it (the talker answers the participant that contacted it).
+    known = spawn([sys.executable, "-c", TALKER, "listener"],
+                  env=dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=_stranger_profile(tmp_path, 20, True)))
+    wait_for_line(known, "heard hello")
+    # The same participant (id 21) without initial peers: the project's participants announce
+    # only to ids 0-7 (the profile's maxInitialPeersRange), never to 21, so nothing is discovered
+    # (with the former range of 32 the talker's announcements reached it). Waited over one
+    # periodic announcement (3 s) beyond the initial burst.
+    stranger = spawn([sys.executable, "-c", TALKER, "listener"],
+                     env=dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=_stranger_profile(tmp_path, 21, False)))
+    assert not _heard_within(stranger, "heard hello", 4.5)
+    assert stranger.poll() is None and talker.poll() is None  # both alive: silence is discovery, not a crash

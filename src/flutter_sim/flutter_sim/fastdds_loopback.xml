@@ -8,9 +8,15 @@
   Transports: shared memory, and UDPv4 restricted to the loopback interface (interface allow-list);
   Fast DDS's builtin transports are off, so no socket is bound to another address. User data
   takes shared memory between processes of one machine, else UDP on 127.0.0.1. Discovery is
-  unicast on 127.0.0.1 (initial peers: the first 32 participant ports of the domain there); the
-  explicit metatraffic unicast locator means no multicast locator is created. Checked by
-  tests/test_dds_transport.py (the sockets of a running node).
+  unicast only, to known peers: a participant announces itself to the metatraffic ports of
+  participant ids 0-7 of its own (leased) domain on 127.0.0.1 (maxInitialPeersRange 8: the
+  project's plant, controller and recorder, the launcher's service client, a `launch --graph`
+  client, an external controller and a user's nodes take the lowest free ids of the domain),
+  and to nothing else; the explicit metatraffic unicast locator means no multicast locator is
+  created. A participant with a higher id still finds the project's nodes (it announces to
+  them, they answer); only two participants that both sit above id 7 do not meet. Checked by
+  tests/test_ros_runtime.py (the sockets of a running node; a participant outside the peer list
+  is not discovered).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -25,7 +31,7 @@
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
-        <maxInitialPeersRange>32</maxInitialPeersRange>
+        <maxInitialPeersRange>8</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="flutter_loopback" is_default_profile="true">

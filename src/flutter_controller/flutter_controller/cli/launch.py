@@ -87,12 +87,16 @@ def resolve_run(args):
 def serve(scenario, plant, controller, recorder):
     """``--serve``: the graph up until the plant is told to quit (or a signal)."""
     from flutter_sim import topics
+    from flutter_sim.ros_runtime import project_paths
 
     from ..launcher import GraphSession
 
     with GraphSession(scenario, plant=plant, controller=controller, recorder=recorder,
                       progress=lambda message: print(f"launch: {message}", file=sys.stderr)) as graph:
-        print(f"launch: serving on ROS domain {graph.domain_id} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); "
+        # What a user's own process needs to join: the domain and the project's DDS profile
+        # (loopback transports, discovery to the domain's first participant ids).
+        print(f"launch: serving on ROS domain {graph.domain_id} (join with ROS_DOMAIN_ID={graph.domain_id} "
+              f"FASTRTPS_DEFAULT_PROFILES_FILE={project_paths().dds_profile} ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT); "
               f"services: {', '.join(service.name for service in topics.SERVICES)}", file=sys.stderr, flush=True)
         graph.serve()
     return 0

@@ -10,6 +10,7 @@ bag is final when the recorder answers ``unload_world``.
 The client node runs in its own rclpy context on the run's domain, so it coexists with
 anything else in the calling process.
 """
+import dataclasses
 import json
 import time
 
@@ -47,8 +48,11 @@ class GraphClient:
                                         topics.CONTROLLER_LOAD_WORLD, topics.RECORDER_LOAD_WORLD,
                                         topics.RECORDER_UNLOAD_WORLD)}
         self.end_events = 0
-        self.node.create_subscription(topics.EVENTS.message_class(), topics.EVENTS.name, self._on_event,
-                                      topics.EVENTS.qos.to_rclpy())
+        # Volatile: a client that joins a graph which has run before must not count the earlier
+        # runs' end events, which the plant's transient-local writer would replay to it.
+        self.events = self.node.create_subscription(
+            topics.EVENTS.message_class(), topics.EVENTS.name, self._on_event,
+            dataclasses.replace(topics.EVENTS.qos, durability="volatile").to_rclpy())
 
     def _on_event(self, event):
         if event.kind == topics.EVENT_END:
@@ -73,13 +77,14 @@ class GraphClient:
             raise InputError(f"graph: {service.name} failed (result {result.result}): {result.error_message}")
 
     def wait_ready(self, timeout_s, alive=lambda: True):
-        """Block until the plant has its peers (leaves LOADING_WORLD); `alive()` False aborts."""
+        """Block until the plant has its peers (leaves LOADING_WORLD) and this client hears its
+        events (so no run's end event can pass unheard); `alive()` False aborts."""
         State = self._msg.SimulationState
         deadline = time.monotonic() + timeout_s
         while True:
             state = self.call(topics.GET_SIMULATION_STATE, self._srv.GetSimulationState.Request(),
                               timeout_s=timeout_s).state.state
-            if state != State.STATE_LOADING_WORLD:
+            if state != State.STATE_LOADING_WORLD and self.events.get_publisher_count() >= 1:
                 return state
             if time.monotonic() > deadline or not alive():
                 raise InputError(f"graph: the plant did not find its peers within {timeout_s:g} s")
