@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Benchmarks of the ROS 2 graph, each against a baseline measured in the same run.
 
-Every section records the load average when it starts (the machine may be shared: numbers
-measured under load say so). Sections:
+Prints one JSON object per line, flushed as soon as it is measured (a round, a run, a
+section's summary), each with the load average when its measurement started (the machine may be
+shared: numbers measured under load say so). ``--sections`` runs some of them (default: all):
 
 1. ``lockstep``: plant steps per second of the lock-step graph (plant, LQG controller node,
    recorder; loop time from the plant's summary; one graph kept up for every round) divided
@@ -10,7 +11,7 @@ measured under load say so). Sections:
    types, QoS and executor, alternating over ``--rounds`` rounds. Targets: >= 0.8 in every
    round, median >= 0.9. ``ratio_to_ping_pong_waitset`` (first round) compares with a bare loop
    that waits like the graph's nodes (``flutter_sim.ros.rclpy_adapter.SubscriptionWait``).
-2. ``realtime_1khz``: ``--realtime-s`` (60) seconds at 1 kHz with the recorder: missed
+2. ``realtime``: ``--realtime-s`` (60) seconds at 1 kHz with the recorder: missed
    deadlines, command latency p50/p99/max, the misses by cause (``timer``: the loop woke or
    published more than dt/2 late; ``gc``: a collection ran in the step; ``controller`` /
    ``dds``: where the late command lost its time; ``no_command``), the loop's wake lateness,
@@ -19,14 +20,19 @@ measured under load say so). Sections:
    share is the difference), and ``timer_floor``: a process doing nothing but a SCHED_FIFO
    1 kHz deadline wait for ``--timer-floor-s`` seconds, i.e. the wake-up lateness this machine
    (kernel, hypervisor, other load) imposes on any loop, ours or not.
-3. ``run_time``: one 1 s scenario from command to bag, cold (``scripts/flutter launch``: start
-   the processes, run, finalize), on a graph already up (``GraphSession.run``), and from the
-   command line onto a graph ``launch --serve`` keeps up (``launch --graph DOMAIN``); the
-   ``scenarios`` matrix (8 runs, ``scripts/flutter scenarios``). Targets: 2 s, 20 s.
+3. ``run_time``: one 1 s scenario from the command line to a finalized bag, as a user types
+   it, cold (``scripts/flutter launch --duration 1``: three processes started; with the
+   launcher's per-phase breakdown), against the same run on a graph already up
+   (``GraphSession.run``) and from the command line onto a graph ``launch --serve`` keeps up
+   (``launch --graph DOMAIN``); ratios cold / up and served / up; the floor of this machine
+   for a cold run: an empty ``python -c 'import numpy, rclpy'`` (every node) and the
+   controller node's ``import numpy, rclpy, control`` (python-control), each timed in the same
+   run; and the ``scenarios`` matrix (8 runs, ``scripts/flutter scenarios``). Targets: 2 s, 20 s.
 4. ``recorder``: messages per second the recorder node writes while one publisher floods it.
 
-Run: ``.venv/bin/python bench/bench_graph.py [--steps 3000] [--rounds 5] [--realtime-s 60]``;
-prints one JSON object. Uses isolated ROS domains like everything else.
+Run: ``scripts/flutter`` environment, e.g. ``make bench`` or ``.venv/bin/python -m
+flutter_sim.ros_runtime .venv/bin/python bench/bench_graph.py [--sections run_time,lockstep]
+[--steps 3000] [--rounds 5] [--realtime-s 60]``. Uses isolated ROS domains like everything else.
 """
 import argparse
 import json
@@ -157,6 +163,11 @@ def load():
     return [round(value, 2) for value in os.getloadavg()]
 
 
+def emit(section, **record):
+    """Print one measurement as a JSON line, at once (a long bench shows its progress)."""
+    print(json.dumps({"section": section, **record}), flush=True)
+
+
 def ping_pong_rate(count, waiting="executor"):
     """Round trips per second of the bare two-process rclpy ping-pong.
 
@@ -176,26 +187,26 @@ def ping_pong_rate(count, waiting="executor"):
     return float(ping.stdout.strip().splitlines()[-1])
 
 
-def lockstep_rounds(steps, rounds, bag_dir):
+def lockstep_rounds(args, bag_dir):
     from flutter_controller.launcher import GraphSession
     from flutter_sim.scenario import Scenario
 
-    scenario = Scenario(speed_ratio=1.1, duration_s=steps * 1e-3)
-    results = []
+    scenario = Scenario(speed_ratio=1.1, duration_s=args.steps * 1e-3)
+    ratios = []
     with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
-        for index in range(rounds):
+        for index in range(args.rounds):
             loadavg = load()
-            baseline = ping_pong_rate(steps)
-            waitset = ping_pong_rate(steps, waiting="waitset") if index == 0 else None
+            baseline = ping_pong_rate(args.steps)
+            waitset = ping_pong_rate(args.steps, waiting="waitset") if index == 0 else None
             summary = graph.run(scenario, os.path.join(bag_dir, f"lockstep{index}"))
-            results.append({"load": loadavg, "graph_steps_per_s": summary["steps_per_s"],
-                            "ping_pong_round_trips_per_s": baseline, "ratio": summary["steps_per_s"] / baseline,
-                            "ratio_to_ping_pong_waitset": None if waitset is None else summary["steps_per_s"] / waitset,
-                            "graph_latency_us": summary["latency_us"], "missed_steps": summary["missed_steps"]})
-    ratios = [r["ratio"] for r in results]
-    return {"median_ratio": statistics.median(ratios), "min_ratio": min(ratios),
-            "target": "every round >= 0.8, median >= 0.9",
-            "target_met": min(ratios) >= 0.8 and statistics.median(ratios) >= 0.9, "rounds": results}
+            ratios.append(summary["steps_per_s"] / baseline)
+            emit("lockstep", round=index, load=loadavg, graph_steps_per_s=summary["steps_per_s"],
+                 ping_pong_round_trips_per_s=baseline, ratio=ratios[-1],
+                 ratio_to_ping_pong_waitset=None if waitset is None else summary["steps_per_s"] / waitset,
+                 graph_latency_us=summary["latency_us"], missed_steps=summary["missed_steps"])
+    emit("lockstep", summary=True, median_ratio=statistics.median(ratios), min_ratio=min(ratios),
+         target="every round >= 0.8, median >= 0.9",
+         target_met=min(ratios) >= 0.8 and statistics.median(ratios) >= 0.9)
 
 
 def realtime_run(duration_s, bag_dir, record=True):
@@ -204,12 +215,14 @@ def realtime_run(duration_s, bag_dir, record=True):
 
     scenario = Scenario(speed_ratio=1.1, duration_s=duration_s)
     loadavg = load()
-    summary = run_scenario(scenario, os.path.join(bag_dir, "realtime") if record else None,
+    summary = run_scenario(scenario, os.path.join(bag_dir, f"realtime{int(record)}") if record else None,
                            plant={"mode": "realtime"}, controller={"controller": "lqg"})
     keys = ("steps", "missed_steps", "late_commands", "overruns", "latency_us", "wake_lateness_us", "miss_causes",
             "gc_collections", "rss_growth_bytes", "realtime_setup", "loop_wall_s")
     result = {"duration_s": duration_s, "recorder": record, "load": loadavg, **{key: summary[key] for key in keys}}
     result["target_met"] = summary["missed_steps"] == 0 and summary["latency_us"]["p99"] < 500
+    result["plant_memory_growth_target_met"] = (summary["rss_growth_bytes"] is not None
+                                                and summary["rss_growth_bytes"] < 1 << 20)
     return result
 
 
@@ -222,28 +235,56 @@ def timer_floor(duration_s):
     return dict(json.loads(out.stdout), duration_s=duration_s, load=loadavg)
 
 
-def run_times(bag_dir):
+def realtime_sections(args, bag_dir):
+    if args.realtime_s > 0:
+        emit("realtime", **realtime_run(args.realtime_s, bag_dir))
+    if args.realtime_bare_s > 0:
+        emit("realtime", **realtime_run(args.realtime_bare_s, bag_dir, record=False))
+    if args.timer_floor_s > 0:
+        emit("realtime", timer_floor=timer_floor(args.timer_floor_s))
+
+
+FLUTTER = os.path.join(ROOT, "scripts", "flutter")
+#: A 1 s scenario as a user asks for it on the command line.
+ONE_SCENARIO = ["--duration", "1", "--speed-ratio", "1.1"]
+
+
+def timed(argv, **kwargs):
+    """(wall seconds, completed process) of a command run to its end."""
+    started = time.monotonic()
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=True, **kwargs)
+    return time.monotonic() - started, done
+
+
+def import_floor(modules):
+    """Wall seconds of a fresh interpreter that imports `modules` and exits (in the nodes' environment)."""
+    python = ros_runtime.project_paths().venv_python
+    with ros_runtime.isolated_domain() as domain_id:
+        seconds, _ = timed([python, "-c", f"import {modules}"], env=ros_runtime.ros_environment(domain_id))
+    return seconds
+
+
+def run_times(args, bag_dir):
     from flutter_controller.launcher import GraphSession
     from flutter_sim.scenario import Scenario
 
-    flutter = os.path.join(ROOT, "scripts", "flutter")
-    scenario = Scenario(speed_ratio=1.1, duration_s=1.0)
-    result = {"load": load()}
-    started = time.monotonic()
-    subprocess.run([flutter, "launch", "--duration", "1", "--speed-ratio", "1.1", "--bag",
-                    os.path.join(bag_dir, "cold")], check=True, capture_output=True, timeout=300)
-    result["one_scenario_cold_s"] = time.monotonic() - started
-    with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
-        graph.run(scenario, os.path.join(bag_dir, "warm0"))  # first run: every DDS path in use once
-        summary = graph.run(scenario, os.path.join(bag_dir, "warm1"))
-    result["one_scenario_on_running_graph_s"] = summary["wall_s"]
-    result["one_scenario_on_running_graph_phases_s"] = summary["phases_s"]
-    # Non-empty if the recorder had to wait out its grace time for a message (a reliable
-    # sample lost once is repaired only at the writer's next heartbeat).
-    result["one_scenario_on_running_graph_recorder_missing"] = summary["recorder_missing"]
+    for index in range(args.run_time_rounds):
+        loadavg = load()
+        floors = {"python_numpy_rclpy_s": import_floor("numpy, rclpy"),
+                  "python_numpy_rclpy_control_s": import_floor("numpy, rclpy, control")}
+        cold_s, done = timed([FLUTTER, "launch", *ONE_SCENARIO, "--json", "--bag", os.path.join(bag_dir, f"cold{index}")])
+        cold = json.loads(done.stdout)
+        scenario = Scenario(speed_ratio=1.1, duration_s=1.0)
+        with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
+            graph.run(scenario, os.path.join(bag_dir, f"warm{index}a"))  # first run: every DDS path in use once
+            warm = graph.run(scenario, os.path.join(bag_dir, f"warm{index}b"))
+        emit("run_time", round=index, load=loadavg, one_scenario_cold_s=cold_s,
+             cold_phases_s=cold["phases_s"], one_scenario_on_running_graph_s=warm["wall_s"],
+             on_running_graph_phases_s=warm["phases_s"], cold_over_running_graph=cold_s / warm["wall_s"],
+             recorder_missing=warm["recorder_missing"], floor=floors, target_s=2.0)
     # From the command line onto a graph that `launch --serve` keeps up: the CLI's own start-up
-    # (imports) plus the run, no process start-up.
-    server = subprocess.Popen([flutter, "launch", "--serve", "--duration", "1"], stdout=subprocess.DEVNULL,
+    # (imports, joining the domain) plus the run, no process start-up.
+    server = subprocess.Popen([FLUTTER, "launch", "--serve", "--duration", "1"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True)
     try:
         line = ""
@@ -252,31 +293,29 @@ def run_times(bag_dir):
             if not line and server.poll() is not None:
                 raise RuntimeError("launch --serve ended before serving")
         domain = line.split("ROS domain ")[1].split()[0]
-        times = []
         for index in range(3):
-            started = time.monotonic()
-            subprocess.run([flutter, "launch", "--graph", domain, "--duration", "1", "--speed-ratio", "1.1",
-                            "--bag", os.path.join(bag_dir, f"served{index}")], check=True, capture_output=True,
-                           timeout=300)
-            times.append(time.monotonic() - started)
-        result["one_scenario_cli_on_served_graph_s"] = times
+            loadavg = load()
+            seconds, done = timed([FLUTTER, "launch", "--graph", domain, *ONE_SCENARIO, "--json",
+                                   "--bag", os.path.join(bag_dir, f"served{index}")])
+            summary = json.loads(done.stdout)
+            emit("run_time", served_round=index, load=loadavg, one_scenario_cli_on_served_graph_s=seconds,
+                 inside_cli_s=summary["wall_s"], phases_s=summary["phases_s"])
     finally:
         server.terminate()
         server.wait(timeout=30)
-    started = time.monotonic()
-    subprocess.run([flutter, "scenarios", "--out", os.path.join(bag_dir, "matrix")], check=True,
-                   capture_output=True, timeout=600)
-    result["scenarios_8_runs_s"] = time.monotonic() - started
-    result["targets"] = {"one_scenario_s": 2.0, "scenarios_s": 20.0}
-    return result
+    loadavg = load()
+    seconds, _ = timed([FLUTTER, "scenarios", "--out", os.path.join(bag_dir, "matrix")])
+    emit("run_time", load=loadavg, scenarios_8_runs_s=seconds, target_s=20.0)
 
 
-def recorder_rate(count, bag_dir):
+def recorder_rate(args, bag_dir):
     """Messages per second written by the recorder node (first to last receive time)."""
     from mcap.reader import make_reader
 
     import yaml
 
+    count = args.recorder_messages
+    loadavg = load()
     python = ros_runtime.project_paths().venv_python
     bag = os.path.join(bag_dir, "recorder")
     params = os.path.join(bag_dir, "recorder.yaml")
@@ -296,34 +335,36 @@ def recorder_rate(count, bag_dir):
     with open(os.path.join(bag, "recorder_0.mcap"), "rb") as file:
         times = [message.log_time for _, channel, message in make_reader(file).iter_messages()
                  if channel.topic == "/flutter/state"]
-    return {"messages": len(times), "messages_per_s": (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)}
+    emit("recorder", load=loadavg, messages=len(times),
+         messages_per_s=(len(times) - 1) / ((times[-1] - times[0]) * 1e-9))
+
+
+SECTIONS = {"lockstep": lockstep_rounds, "realtime": realtime_sections, "run_time": run_times,
+            "recorder": recorder_rate}
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--sections", default=",".join(SECTIONS),
+                        help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})")
     parser.add_argument("--steps", type=int, default=3000, help="lock-step steps and ping-pong round trips")
     parser.add_argument("--rounds", type=int, default=5, help="alternating baseline/graph rounds")
     parser.add_argument("--realtime-s", type=float, default=60.0, help="real-time run with recorder [s] (0: skip)")
     parser.add_argument("--realtime-bare-s", type=float, default=20.0, help="real-time run without recorder [s]")
     parser.add_argument("--timer-floor-s", type=float, default=20.0, help="bare SCHED_FIFO 1 kHz wait loop [s]")
+    parser.add_argument("--run-time-rounds", type=int, default=3, help="cold / up-graph pairs of one 1 s scenario")
     parser.add_argument("--recorder-messages", type=int, default=20000)
     args = parser.parse_args()
-    results = {"machine": {"cpus": os.cpu_count(), "kernel": os.uname().release, "load_at_start": load()}}
+    chosen = [name.strip() for name in args.sections.split(",") if name.strip()]
+    unknown = [name for name in chosen if name not in SECTIONS]
+    if unknown:
+        parser.error(f"unknown section {unknown[0]!r}; known: {', '.join(SECTIONS)}")
+    emit("machine", cpus=os.cpu_count(), kernel=os.uname().release, load=load(), sections=chosen)
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as bag_dir:
-        results["lockstep"] = lockstep_rounds(args.steps, args.rounds, bag_dir)
-        if args.realtime_s > 0:
-            results["realtime_1khz"] = realtime_run(args.realtime_s, bag_dir)
-            results["realtime_1khz"]["plant_memory_growth_target_met"] = (
-                results["realtime_1khz"]["rss_growth_bytes"] is not None
-                and results["realtime_1khz"]["rss_growth_bytes"] < 1 << 20)
-        if args.realtime_bare_s > 0:
-            results["realtime_1khz_without_recorder"] = realtime_run(args.realtime_bare_s, bag_dir, record=False)
-        if args.timer_floor_s > 0:
-            results["timer_floor"] = timer_floor(args.timer_floor_s)
-        results["run_time"] = run_times(bag_dir)
-        results["recorder"] = recorder_rate(args.recorder_messages, bag_dir)
-    results["machine"]["load_at_end"] = load()
-    print(json.dumps(results, indent=1))
+        for name in chosen:
+            started = time.monotonic()
+            SECTIONS[name](args, bag_dir)
+            emit(name, section_wall_s=time.monotonic() - started, load_at_end=load())
 
 
 if __name__ == "__main__":
