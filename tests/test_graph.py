@@ -179,6 +179,18 @@ def test_lockstep_bag_equals_offline_simulation_and_repeats_exactly(graph_run):
         assert first == second, f"{topic}: message data differ between two runs with one seed"
 
 
+def test_one_shot_summary_breaks_its_wall_time_into_phases(graph_run):
+    summary, _ = graph_run("lqg_a", SCENARIO)
+    phases = summary["phases_s"]
+    assert set(phases) == {"plant_built_s", "controller_ready_s", "start_barrier_s", "loop_s", "bag_final_s", "stop_s"}
+    assert all(value >= 0 for value in phases.values()), phases
+    # The loop phase is the plant's own loop time (wall clock vs monotonic, same interval).
+    assert abs(phases["loop_s"] - summary["loop_wall_s"]) < 0.02, (phases, summary["loop_wall_s"])
+    sequential = (max(phases["plant_built_s"], phases["controller_ready_s"]) + phases["start_barrier_s"]
+                  + phases["loop_s"] + phases["bag_final_s"] + phases["stop_s"])
+    assert sequential <= summary["wall_s"], (phases, summary["wall_s"])
+
+
 def test_lockstep_bag_of_the_full_order_plant_equals_the_offline_full_order_simulation(graph_run):
     scenario = SHORT.with_changes(plant="full")
     summary, bag = graph_run("lqg_full", scenario)

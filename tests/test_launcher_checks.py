@@ -113,3 +113,24 @@ def test_the_launch_command_starts_its_processes_without_importing_scipy_control
     # scenario's validation, each node's parameters): a cold run's first 0.5-2 s were these imports.
     out = subprocess.run([sys.executable, "-c", LAUNCH_PATH], capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == []
+
+
+def test_a_node_that_finds_bad_input_while_it_builds_ends_the_launch_with_its_one_line(tmp_path, monkeypatch, capsys):
+    # The launcher builds no model any more: a corrupt ROM cache file is found by the nodes
+    # (plant or controller, whichever first), and still reported in one line, without a bag.
+    from flutter_controller.cli.main import main
+    from flutter_sim import rom
+    from flutter_sim.scenario import Scenario, scenario_parameters
+
+    monkeypatch.setenv("FLUTTER_CACHE_DIR", str(tmp_path / "cache"))  # the nodes inherit FLUTTER_*
+    scenario = Scenario()
+    source = rom.training_source(scenario_parameters(scenario), scenario.flap, scenario.mach, aero=scenario.aero)
+    path, _ = rom.cache_path(source, rom.default_training_settings(source))
+    os.makedirs(os.path.dirname(path))
+    with open(path, "wb") as file:
+        file.write(b"truncated")
+    bag = tmp_path / "bag"
+    assert main(["launch", "--duration", "0.1", "--bag", str(bag)]) == 2
+    stderr = capsys.readouterr().err
+    assert stderr.count("\n") == 1 and "error: corrupt ROM cache file" in stderr and str(path) in stderr, stderr
+    assert not bag.exists()

@@ -298,7 +298,8 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
     recorder = supervisor.children.get(RECORDER)
     while supervisor.running(PLANT):
         if not announced and (ready_file is None or os.path.exists(ready_file)):
-            seen["controller_ready"] = time.time()
+            # When the recorder wrote it (it follows the controller's publisher), not when seen.
+            seen["controller_ready"] = os.stat(ready_file).st_mtime if ready_file else None
             report(running)
             announced = True
         if recorder is not None and recorder.poll() == BAG_WRITE_FAILED_STATUS:
@@ -331,21 +332,21 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
             raise InputError(f"scenario did not finish within {timeout_s + discovery_timeout_s:.0f} s "
                              f"(logs in {run_dir})")
         supervisor.wait(PLANT, CHILD_POLL_S)
+    plant_status = supervisor.children[PLANT].poll()
+    if plant_status == 2:
+        # Bad input the plant found while it built its model (a scenario without open-loop
+        # flutter, a corrupt ROM cache file): its one line, and no bag if it never ran.
+        supervisor.stop_all(last=(RECORDER,))
+        if bag is not None and _read_summary(plant_parameters["summary_file"]) is None:
+            shutil.rmtree(bag, ignore_errors=True)
+        raise InputError(f"plant failed: {supervisor.log_tail(PLANT, lines=1)}")
     if not announced:
         report(running)
-    plant_status = supervisor.children[PLANT].poll()
     controller_status = supervisor.children[CONTROLLER].poll()
     if controller_status is not None or plant_status == CONTROLLER_LOST_STATUS:
         # The controller ended, or left the graph, before the plant did.
         _controller_failed(supervisor, run_dir, bag, plant_parameters["summary_file"],
                            controller_name, controller_status)
-    result = _read_summary(plant_parameters["summary_file"])
-    if plant_status == 2:
-        # Bad input the plant found (e.g. a scenario without open-loop flutter): its one line.
-        supervisor.stop_all(last=(RECORDER,))
-        if bag is not None and result is None:  # it never ran: nothing recorded
-            shutil.rmtree(bag, ignore_errors=True)
-        raise InputError(f"plant failed: {supervisor.log_tail(PLANT, lines=1)}")
     if plant_status not in (None, 0):
         raise InputError(f"plant exited with status {plant_status}: {supervisor.log_tail(PLANT)} "
                          f"(logs in {run_dir})")
