@@ -54,7 +54,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from flutter_sim import topics
 from flutter_sim.ros.rclpy_adapter import SubscriptionWait
-role, count, waiting = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+role, count, waiting, budget_s = sys.argv[1], int(sys.argv[2]), sys.argv[3], float(sys.argv[4])
 rclpy.init()
 node = rclpy.create_node("bench_" + role)
 Measurement, Command = topics.MEASUREMENT.message_class(), topics.FLAP_COMMAND.message_class()
@@ -98,7 +98,7 @@ else:
     state = {"k": 0, "done": False}
     def on_pong(msg):
         state["k"] = msg.step + 1
-        if state["k"] == count:
+        if state["k"] == count or time.monotonic() > stop_at:
             state["done"] = True
             return
         ping.step = state["k"]
@@ -109,9 +109,10 @@ else:
         executor.spin_once(timeout_sec=0.01)
     time.sleep(0.2)
     start = time.monotonic()
+    stop_at = start + budget_s  # under heavy load a round trip can take 50 ms: bounded
     pub.publish(ping)
     serve(sub, on_pong, until=lambda: state["done"])
-    print(count / (time.monotonic() - start))
+    print(state["k"] / (time.monotonic() - start))
 """
 
 FLOOD_PUBLISHER = """
@@ -120,7 +121,8 @@ import rclpy
 from flutter_sim import topics
 count = int(sys.argv[1])
 rclpy.init()
-node = rclpy.create_node("bench_flood")
+# Named like the plant: the recorder records and obeys events of node flutter_plant only.
+node = rclpy.create_node("flutter_plant")
 State, Event = topics.STATE.message_class(), topics.EVENTS.message_class()
 pub = node.create_publisher(State, topics.STATE.name, topics.STATE.qos.with_depth(count).to_rclpy())
 events = node.create_publisher(Event, topics.EVENTS.name, topics.EVENTS.qos.to_rclpy())
@@ -168,8 +170,10 @@ def emit(section, **record):
     print(json.dumps({"section": section, **record}), flush=True)
 
 
-def ping_pong_rate(count, waiting="executor"):
-    """Round trips per second of the bare two-process rclpy ping-pong.
+def ping_pong_rate(count, budget_s, waiting="executor"):
+    """Round trips per second of the bare two-process rclpy ping-pong: `count` round trips, or
+    as many as fit in `budget_s` seconds (measured under load 12-15: the executor ping-pong
+    fell to 17-40 round trips/s, 3000 of them took minutes).
 
     `waiting` is how both ends wait for a message: ``"executor"`` (``SingleThreadedExecutor``,
     the baseline) or ``"waitset"`` (:class:`flutter_sim.ros.rclpy_adapter.SubscriptionWait`).
@@ -177,9 +181,9 @@ def ping_pong_rate(count, waiting="executor"):
     python = ros_runtime.project_paths().venv_python
     with ros_runtime.isolated_domain() as domain_id:
         env = ros_runtime.ros_environment(domain_id)
-        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting], env=env)
+        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting, str(budget_s)], env=env)
         try:
-            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting], env=env,
+            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting, str(budget_s)], env=env,
                                   capture_output=True, text=True, timeout=600, check=True)
         finally:
             pong.terminate()
@@ -196,8 +200,8 @@ def lockstep_rounds(args, bag_dir):
     with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
         for index in range(args.rounds):
             loadavg = load()
-            baseline = ping_pong_rate(args.steps)
-            waitset = ping_pong_rate(args.steps, waiting="waitset") if index == 0 else None
+            baseline = ping_pong_rate(args.steps, args.ping_pong_max_s)
+            waitset = ping_pong_rate(args.steps, args.ping_pong_max_s, waiting="waitset") if index == 0 else None
             summary = graph.run(scenario, os.path.join(bag_dir, f"lockstep{index}"))
             ratios.append(summary["steps_per_s"] / baseline)
             emit("lockstep", round=index, load=loadavg, graph_steps_per_s=summary["steps_per_s"],
@@ -349,6 +353,8 @@ def main():
                         help=f"comma-separated sections to run (default all: {','.join(SECTIONS)})")
     parser.add_argument("--steps", type=int, default=3000, help="lock-step steps and ping-pong round trips")
     parser.add_argument("--rounds", type=int, default=5, help="alternating baseline/graph rounds")
+    parser.add_argument("--ping-pong-max-s", type=float, default=15.0,
+                        help="longest a ping-pong baseline runs before its rate is taken [s]")
     parser.add_argument("--realtime-s", type=float, default=60.0, help="real-time run with recorder [s] (0: skip)")
     parser.add_argument("--realtime-bare-s", type=float, default=20.0, help="real-time run without recorder [s]")
     parser.add_argument("--timer-floor-s", type=float, default=20.0, help="bare SCHED_FIFO 1 kHz wait loop [s]")

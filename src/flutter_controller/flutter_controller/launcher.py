@@ -2,10 +2,12 @@
 
 There is no ``ros2 launch`` on PyPI, so this is the project's launcher. It leases an isolated
 DDS domain (:func:`flutter_sim.ros_runtime.isolated_domain`), writes each node's ROS
-parameters into a ``ros__parameters`` YAML file, starts the children with
-:func:`flutter_sim.ros_runtime.ros_environment`, waits for the plant to finish the scenario
-(the plant itself waits until the controller and the recorder have matched its topics before
-step 0), lets the recorder finalize the bag, then stops whoever is left.
+parameters into a ``ros__parameters`` YAML file, starts the children at once with
+:func:`flutter_sim.ros_runtime.ros_environment` (each builds its own model from the cache; the
+launcher imports no scipy and no rclpy), and waits until the recorder has finalized the bag and
+exited (the plant itself waits until the controller and the recorder have matched its topics
+before step 0; the recorder exits once its bag holds what the plant's end event announces),
+then stops the plant and the controller together.
 
 Two ways to run: :func:`run_scenario` starts the three processes for one run and stops them
 after it (``flutter launch``); :class:`GraphSession` starts them once and loads run after run
@@ -217,8 +219,8 @@ def run_graph(plant_parameters, controller_parameters, recorder_parameters, *, c
     -------
     dict
         The plant's summary (``steps``, ``missed_steps``, ``rejected_commands``, ...), plus
-        ``bag`` (absolute path or None), ``wall_s`` (whole run), ``domain_id``, ``exit_status``
-        (per child).
+        ``bag`` (absolute path or None), ``wall_s`` (whole run), ``phases_s`` (where it went,
+        see :func:`_phases`), ``domain_id``, ``exit_status`` (per child).
 
     Raises
     ------

@@ -4,7 +4,9 @@ The three nodes run as separate processes on an isolated DDS domain; the plant s
 others have matched its topics, runs the scenario and ends it; the bag is finalized; every
 child is stopped (also on Ctrl-C / SIGTERM). Prints the bag directory, or with ``--json`` an
 object with ``bag``, ``steps``, ``missed_steps``, ``rejected_commands``, ``wall_s``,
-``steps_per_s``, ``latency_us`` and the scenario.
+``steps_per_s``, ``latency_us``, ``phases_s`` (where the wall time went) and the scenario.
+Before it starts the processes this command imports numpy only (no scipy, rclpy or
+python-control): the nodes load their models themselves, in parallel.
 """
 import json
 import os
