@@ -352,7 +352,7 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
     if plant_status not in (None, 0):
         raise InputError(f"plant exited with status {plant_status}: {supervisor.log_tail(PLANT)} "
                          f"(logs in {run_dir})")
-    report("finalizing bag")
+    report("bag final" if seen["bag_final"] else "finalizing bag")
     if recorder is not None and supervisor.wait(RECORDER, 10.0) is None:
         supervisor.stop([RECORDER])
     # Plant (if still lingering) and controller together: the bag is final already.

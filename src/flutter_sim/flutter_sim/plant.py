@@ -39,8 +39,8 @@ import numpy as np
 
 from .errors import InputError
 
-# scipy is imported where it is used: importing this module (the CLI validating a scenario)
-# costs numpy only; scipy.signal alone takes 0.7-1.7 s to import on the project's machine.
+# scipy is imported where it is used: the command line imports this module to validate a
+# scenario before it starts the nodes, and must not pay scipy's import (0.3-1.7 s) for that.
 
 MEASURED_OUTPUTS = ("plunge", "pitch", "flap")
 
