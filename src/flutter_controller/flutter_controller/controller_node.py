@@ -37,7 +37,7 @@ from rclpy.node import Node
 from flutter_sim import topics
 from flutter_sim.ros.common import (
     CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
-    lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
+    end_process, lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
 
@@ -173,7 +173,7 @@ class ControllerNode(Node):
 
 
 def main():
-    sys.exit(run_node(ControllerNode))
+    end_process(run_node(ControllerNode))
 
 
 if __name__ == "__main__":

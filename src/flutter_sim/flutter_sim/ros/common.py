@@ -1,7 +1,8 @@
 """Helpers shared by the project's nodes (plant, recorder, controller, smoke): the one module
 node modules import from (no node module imports another).
 
-- :func:`run_node`: the small ``main()`` of every node (signals, exit statuses);
+- :func:`run_node`: the small ``main()`` of every node (signals, exit statuses), and
+  :func:`end_process`, how a node process ends once its node is gone;
 - :class:`ShutdownRequested`: a callback ends the node on purpose;
 - :func:`lean_node_options`: rclpy Node options without the services the loop does not use;
 - :func:`scenario_and_parameters`: a :class:`~flutter_sim.scenario.Scenario` from a node's
@@ -82,7 +83,7 @@ class _TerminationSignal(BaseException):
 def run_node(node_factory, argv=None):
     """Run one node until a signal, an external shutdown, or the node itself ends it.
 
-    The ``main()`` of every project node: ``def main(): sys.exit(run_node(PlantNode))``.
+    The ``main()`` of every project node: ``def main(): end_process(run_node(PlantNode))``.
 
     Parameters
     ----------
@@ -172,6 +173,23 @@ def run_node(node_factory, argv=None):
         stopping = True
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def end_process(status):
+    """End a node process with `status` once :func:`run_node` has returned (node destroyed,
+    rclpy shut down, bag closed): stdio flushed and the ``atexit`` handlers run, as at a normal
+    exit, but without the interpreter's teardown of every imported module, which took a node
+    with numpy, scipy and python-control loaded 1.0-1.7 s on the shared 2 cores (measured; 20-50
+    ms this way) and came after the bag was final, on every run's critical path."""
+    import atexit
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed or gone: nothing left to say
+            pass
+    atexit._run_exitfuncs()  # e.g. a coverage tool saving its data
+    os._exit(int(status))
 
 
 def lean_node_options():

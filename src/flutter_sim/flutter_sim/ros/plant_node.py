@@ -43,7 +43,6 @@ Run: ``python -m flutter_sim.ros.plant_node --ros-args --params-file plant.yaml`
 """
 import json
 import os
-import sys
 import time
 
 from rclpy.node import Node
@@ -51,8 +50,8 @@ from rclpy.node import Node
 from flutter_sim import topics
 from flutter_sim.ros import commands as verdicts
 from flutter_sim.ros.common import (
-    CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, lean_node_options, load_world_request, run_node,
-    scenario_and_parameters, split_scenario_parameters,
+    CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, end_process,
+    lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait, endpoint_gid
 from flutter_sim.ros.realtime import GcWatch, LatencyHistogram, StepClock, configure_realtime
@@ -679,7 +678,7 @@ class PlantNode(Node):
 
 
 def main():
-    sys.exit(run_node(PlantNode))
+    end_process(run_node(PlantNode))
 
 
 if __name__ == "__main__":

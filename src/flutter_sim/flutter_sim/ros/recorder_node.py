@@ -50,7 +50,8 @@ from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
-    BAG_WRITE_FAILED_STATUS, RECORDER_DEFAULTS, ShutdownRequested, lean_node_options, parse_event_detail, run_node,
+    BAG_WRITE_FAILED_STATUS, RECORDER_DEFAULTS, ShutdownRequested, end_process, lean_node_options, parse_event_detail,
+    run_node,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, PublisherTake, endpoint_gid
 
@@ -311,7 +312,7 @@ class RecorderNode(Node):
 
 
 def main():
-    sys.exit(run_node(RecorderNode))
+    end_process(run_node(RecorderNode))
 
 
 if __name__ == "__main__":
