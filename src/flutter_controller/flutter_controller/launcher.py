@@ -748,15 +748,17 @@ class GraphSession:
             phases[name] = now - since[0]
             since[0] = now
 
-        # The controller first: a bad controller name or option fails here, before any bag exists.
-        client.load(topics.CONTROLLER_LOAD_WORLD,
-                    dict(scenario_ros_parameters(scenario),
-                         **{key: value for key, value in controller.items() if key in CONTROLLER_RUN_KEYS}))
-        phase("load_controller_s")
-        client.load(topics.LOAD_WORLD, dict(scenario_ros_parameters(scenario), summary_file=summary_file,
-                                            **{key: value for key, value in plant.items() if key in PLANT_RUN_KEYS}))
-        phase("load_plant_s")
-        client.load(topics.RECORDER_LOAD_WORLD, {"bag": bag, "custom_data_json": recorder["custom_data_json"]})
+        # Controller and plant build their run at the same time (the controller's LQG design is
+        # the longer); the recorder's bag only after both: a bad controller name or option
+        # fails here, before any bag exists.
+        client.load((topics.CONTROLLER_LOAD_WORLD,
+                     dict(scenario_ros_parameters(scenario),
+                          **{key: value for key, value in controller.items() if key in CONTROLLER_RUN_KEYS})),
+                    (topics.LOAD_WORLD,
+                     dict(scenario_ros_parameters(scenario), summary_file=summary_file,
+                          **{key: value for key, value in plant.items() if key in PLANT_RUN_KEYS})))
+        phase("load_controller_and_plant_s")
+        client.load((topics.RECORDER_LOAD_WORLD, {"bag": bag, "custom_data_json": recorder["custom_data_json"]}))
         phase("load_recorder_s")
         ends = client.end_events
         client.play()

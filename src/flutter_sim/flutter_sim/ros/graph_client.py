@@ -60,17 +60,25 @@ class GraphClient:
 
     def call(self, service, request, timeout_s=60.0):
         """Call `service` (a :class:`flutter_sim.topics.Service`) and return its response."""
-        client = self.clients[service]
+        return self.call_together([(service, request)], timeout_s)[0]
+
+    def call_together(self, calls, timeout_s=60.0):
+        """Send every ``(service, request)`` of `calls` at once (the nodes serve them in
+        parallel, each in its own process) and return the responses in the same order."""
         deadline = time.monotonic() + timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise InputError(f"graph: service {service.name} not available within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.005)
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=max(deadline - time.monotonic(), 0.0))
-        if not future.done():
-            raise InputError(f"graph: {service.name} did not answer within {timeout_s:g} s")
-        return future.result()
+        futures = []
+        for service, request in calls:
+            client = self.clients[service]
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    raise InputError(f"graph: service {service.name} not available within {timeout_s:g} s")
+                self.executor.spin_once(timeout_sec=0.005)
+            futures.append(client.call_async(request))
+        for (service, _), future in zip(calls, futures):
+            self.executor.spin_until_future_complete(future, timeout_sec=max(deadline - time.monotonic(), 0.0))
+            if not future.done():
+                raise InputError(f"graph: {service.name} did not answer within {timeout_s:g} s")
+        return [future.result() for future in futures]
 
     def _check(self, service, result):
         if result.result != self._msg.Result.OK:
@@ -90,10 +98,13 @@ class GraphClient:
                 raise InputError(f"graph: the plant did not find its peers within {timeout_s:g} s")
             self.executor.spin_once(timeout_sec=0.005)
 
-    def load(self, service, parameters):
-        """``LoadWorld`` on `service` with `parameters` as the JSON resource string."""
-        request = self._srv.LoadWorld.Request(resource_string=json.dumps(parameters))
-        self._check(service, self.call(service, request).result)
+    def load(self, *loads):
+        """``LoadWorld`` on each ``(service, parameters)`` of `loads` (`parameters` as the JSON
+        resource string), sent together; the first failure, in the given order, raises."""
+        requests = [(service, self._srv.LoadWorld.Request(resource_string=json.dumps(parameters)))
+                    for service, parameters in loads]
+        for (service, _), response in zip(requests, self.call_together(requests)):
+            self._check(service, response.result)
 
     def play(self):
         """Set the plant PLAYING (its run starts: start event, measurement 0)."""
