@@ -98,7 +98,7 @@ LAUNCH_PATH = textwrap.dedent("""
     import json, sys
     from flutter_controller.cli.main import build_parser
     from flutter_controller.cli.launch import resolve_run
-    from flutter_controller.launcher import check_bag_directory, run_parameters
+    from flutter_controller.launcher import run_parameters
 
     args = build_parser("launch").parse_args(["launch", "--duration", "1", "--speed-ratio", "1.1"])
     scenario, plant, controller, recorder, command = resolve_run(args)
