@@ -19,8 +19,12 @@ state is implicit: the loads are linearized about a predicted end, L ~ L(e_p) + 
 with J the stepper's load Jacobian, the 9 x 9 system of [x_{k+1}, L_{k+1}] solved, and the
 prediction updated until it stops changing (Newton's method on the coupled step; for the
 linear vortex stepper J is exact, the first solve is the answer and the second pass confirms
-it: a monolithic, strongly coupled update). Without a Jacobian the update is a fixed-point
-iteration on the loads. The held command jumps at every sample, and with it the flap
+it: a monolithic, strongly coupled update; for the Euler stepper J is a finite-difference
+estimate and the passes contract by about 1e-4 each). The iteration stops when the update
+changes by less than the stepper's ``coupling_tolerance`` (default 1e-12) of max(1, |z|); the
+step is then committed at the end point of the last trial, the loads moved to the solved end
+by J, so that a source which must re-run a step to commit it reuses the trial's run. Without
+a Jacobian the update is a fixed-point iteration on the loads. The held command jumps at every sample, and with it the flap
 acceleration: the start loads of a step are those after the jump (`_start_loads`).
 
 The exposed state is [x_s (6), C_l, C_m, C_beta] (the loads at x_k): the source's own state
@@ -33,7 +37,6 @@ neglected in the noise statistics only), added inside the implicit step so that 
 see the disturbed motion.
 """
 import importlib
-import importlib.util
 
 import numpy as np
 
@@ -46,10 +49,8 @@ from .structure import hinge_input, structural_state_space
 # classmethod ``for_source(source, ds)`` building the stepper of a training source.
 STEPPERS = {
     "vortex": "flutter_sim.aero.stepping:VortexStepper",
+    "euler": "flutter_sim.aero.euler_stepping:EulerStepper",
 }
-# The Euler source lives on another branch: its adapter is registered only where it exists.
-if importlib.util.find_spec("flutter_sim.aero.euler") is not None:
-    STEPPERS["euler"] = "flutter_sim.aero.euler_stepping:EulerStepper"
 PLANT_KINDS = ("rom", "full")
 DEFAULT_PLANT_KIND = "rom"
 _MAX_ITERATIONS = 20
@@ -68,11 +69,13 @@ def stepper_class(aero):
         raise InputError(f"full-order stepper of {aero!r} ({STEPPERS[aero]}) cannot be loaded: {exc}") from None
 
 
-def make_stepper(params, flap_kind, mach, aero, ds, **options):
-    """The stepper of source ``aero`` (its ROM-training settings) for a section, at step ds."""
+def make_stepper(params, flap_kind, mach, aero, ds, source_options=None, **options):
+    """The stepper of source ``aero`` (its ROM-training settings, with ``source_options`` as in
+    `rom.get_rom`) for a section, at step ds; ``options`` go to the stepper."""
     from .rom import training_source
 
-    return stepper_class(aero).for_source(training_source(params, flap_kind, mach, aero), ds, **options)
+    source = training_source(params, flap_kind, mach, aero, **(source_options or {}))
+    return stepper_class(aero).for_source(source, ds, **options)
 
 
 def aerodynamic_step(params, v_star, dt_s):
@@ -119,6 +122,7 @@ class FullOrderPlant(DiscretePlant):
         jacobian = (np.zeros((3, self._motion_size)) if jacobian is None
                     else np.asarray(jacobian, dtype=float).reshape(3, self._motion_size))
         self._jacobian = jacobian
+        self._tolerance = float(getattr(stepper, "coupling_tolerance", _TOLERANCE))
         # Unknowns z = [x_{k+1} (6), L_{k+1} (3)] of the linearized coupled step:
         #   x - h/2 (A_s x + F L)                    = known
         #   L - J_x T x - J_a (A_s x + F L)[3:] / V^2 = L_p - J e_p + J_a (b u)[3:] / V^2
@@ -148,10 +152,11 @@ class FullOrderPlant(DiscretePlant):
         self.reset()
 
     @classmethod
-    def for_section(cls, model, v_star, aero, flap_kind, mach, config=PlantConfig(), **stepper_options):
-        """The full-order plant of a section with the stepper of source ``aero``."""
+    def for_section(cls, model, v_star, aero, flap_kind, mach, config=PlantConfig(), source_options=None,
+                    **stepper_options):
+        """The full-order plant of a section with the stepper of source ``aero`` (`make_stepper`)."""
         ds = aerodynamic_step(model.params, v_star, config.dt_s)
-        stepper = make_stepper(model.params, flap_kind, mach, aero, ds, **stepper_options)
+        stepper = make_stepper(model.params, flap_kind, mach, aero, ds, source_options, **stepper_options)
         return cls(model, v_star, stepper, config)
 
     def reset(self, initial_state=None):
@@ -196,21 +201,24 @@ class FullOrderPlant(DiscretePlant):
         command_accel = self._accel_scale * self._command_input[3:] * u
         predicted = np.concatenate([x_s, loads])
         for iteration in range(1, _MAX_ITERATIONS + 1):
-            end = self._motion(predicted[:6], predicted[6:], u)
-            trial_loads = self.stepper.trial(start, end)
-            rhs = np.concatenate([known, trial_loads - self._jacobian @ end])
+            trial_end = self._motion(predicted[:6], predicted[6:], u)
+            trial_loads = self.stepper.trial(start, trial_end)
+            rhs = np.concatenate([known, trial_loads - self._jacobian @ trial_end])
             if self._motion_size == 9:
                 rhs[6:] += self._jacobian[:, 6:] @ command_accel
             new = self._system_inverse @ rhs
             change = np.max(np.abs(new - predicted))
             predicted = new
-            if change <= _TOLERANCE * max(1.0, np.max(np.abs(new))):
+            if change <= self._tolerance * max(1.0, np.max(np.abs(new))):
                 break
         else:
             raise InputError(f"full-order plant: the coupled step {self.step_index} did not converge in "
                              f"{_MAX_ITERATIONS} iterations (last change {change:.3g})")
         self.iterations = iteration
+        # Committed at the last trial's end point (within the tolerance of the solved one), so
+        # that a source which re-runs a step to commit it (Euler) reuses that trial's run; the
+        # loads at the solved end by the Jacobian.
         end = self._motion(predicted[:6], predicted[6:], u)
-        loads = self.stepper.commit(start, end)
+        loads = self.stepper.commit(start, trial_end) + self._jacobian @ (end - trial_end)
         self._end_accel = end[6:]
         return np.concatenate([predicted[:6], loads])

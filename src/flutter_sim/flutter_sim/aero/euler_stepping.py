@@ -1,16 +1,23 @@
-"""`AeroStepper` adapter of the Euler CFD source (`flutter_sim.aero.euler`, another branch).
+"""`AeroStepper` adapter of the Euler CFD source (`flutter_sim.aero.euler`).
 
-NOT TESTED ON THIS BRANCH: the Euler package is not here. `full_plant` registers this adapter
-only when ``flutter_sim.aero.euler`` can be imported; the package is imported only when a
-stepper is built.
+One loop step of ``ds`` is ``substeps`` BDF2 steps of `UnsteadyRun` (by default the source's
+``steps_per_sample`` per source sample of ``source.ds`` in the loop step, rounded, at least
+one), the motion in between by the cubic Hermite interpolant of the end points' [xi, d xi/ds]
+(`vortex._hermite_substeps`, the rule `EulerSource.simulate` uses). A run starts as
+`EulerSource.simulate` does: from the cached steady flow, reaching the first sample (at rest)
+in one step's worth of BDF2 steps, so that `step_motion` equals `simulate` on the same motion.
 
-One loop step is ``source.steps_per_sample`` BDF2 steps of `UnsteadyRun` at the physical step
-of ds / steps_per_sample, the motion in between by cubic Hermite interpolation of the end
-points' [xi, d xi/ds] (the rule `EulerSource.simulate` uses). The flow is nonlinear, so there
-is no exact load Jacobian: `load_jacobian` returns None and the full plant iterates the
-coupled step to a fixed point, re-running the step from a saved flow state each time
-(`trial`); for a stiffer coupling a finite-difference Jacobian from two trial steps would turn
-that into a Newton iteration.
+`trial` runs the step from a saved copy of everything `UnsteadyRun.step` changes (the flow
+state, its time levels and geometry) and restores it; a `commit` to the end point of the last
+trial restores that trial's stepped flow instead of running the step again. The flow is nonlinear, so there is no
+exact load Jacobian; in transpiration mode and at small amplitude the step is nearly linear
+in its end point, so `load_jacobian` estimates it once per stepper by one-sided finite
+differences of `trial` from the first sample (``motion_size + 1`` trial steps) and the full
+plant's Newton iteration on the coupled step converges in a few passes (measured in
+tests/test_full_plant_euler.py). ``coupling_tolerance`` is the plant's stopping rule for that
+iteration: far below the loads' own accuracy (each BDF2 step converges its inner iterations by
+two orders of the residual only) but reachable, as the loads of a trial are a deterministic
+function of its end point.
 """
 import copy
 
@@ -18,15 +25,21 @@ import numpy as np
 
 from flutter_sim.errors import InputError
 
+from .source import Motion, check_motion_step
+from .vortex import _hermite_substeps
+
+# Finite-difference step of the load Jacobian in each entry of the end point [xi, d xi/ds]:
+# small against the loop's motions (1e-3 rad and below), large against round-off.
+JACOBIAN_STEP = 1e-5
+
 
 def _saved_run_state(run):
     """Copies of everything `UnsteadyRun.step` changes (flow state, time levels, geometry)."""
-    flow = run.flow
     names = ("w_n", "w_nm1", "vol_n", "vol_nm1", "swept_prev", "x_prev", "y_prev", "step_index")
     saved = {name: copy.deepcopy(getattr(run, name)) for name in names}
-    saved["inner_counts"] = len(run.inner_counts)
-    saved["flow"] = {name: copy.deepcopy(value) for name, value in vars(flow).items()
-                     if isinstance(value, np.ndarray)}
+    saved["inner_counts"] = list(run.inner_counts)
+    saved["flow"] = {name: copy.deepcopy(value) for name, value in vars(run.flow).items()
+                     if isinstance(value, (np.ndarray, tuple))}
     return saved
 
 
@@ -34,9 +47,9 @@ def _restore_run_state(run, saved):
     for name, value in saved.items():
         if name == "flow":
             for key, array in value.items():
-                setattr(run.flow, key, array.copy())
+                setattr(run.flow, key, copy.deepcopy(array))
         elif name == "inner_counts":
-            del run.inner_counts[value:]
+            run.inner_counts[:] = value
         else:
             setattr(run, name, copy.deepcopy(value))
 
@@ -49,59 +62,104 @@ class EulerStepper:
     source : flutter_sim.aero.euler.source.EulerSource
     ds : float
         Aerodynamic time of one loop step [semichords].
+    substeps : int, optional
+        BDF2 steps per loop step (default: ``source.steps_per_sample`` times ds / source.ds,
+        rounded, at least ``source.steps_per_sample``).
     """
 
     motion_size = 6
+    coupling_tolerance = 1e-6
 
     @classmethod
     def for_source(cls, source, ds, **options):
+        """The stepper of an `EulerSource` (the full-plant registry entry point)."""
         return cls(source, ds, **options)
 
-    def __init__(self, source, ds):
+    def __init__(self, source, ds, substeps=None):
         if not (np.isfinite(ds) and ds > 0):
             raise InputError(f"Euler stepper step ds must be positive, got {ds}")
-        self.source, self.ds = source, float(ds)
-        self.substeps = source.steps_per_sample
+        if substeps is None:
+            substeps = source.steps_per_sample * max(1, int(round(ds / source.ds)))
+        if int(substeps) != substeps or substeps < 1:
+            raise InputError(f"substeps must be a positive integer, got {substeps}")
+        self.source, self.ds, self.substeps = source, float(ds), int(substeps)
+        self._jacobian = None
         self.reset()
 
-    def reset(self):
+    def settings(self):
+        return {"stepper": "euler", "source": self.source.settings(), "ds": self.ds, "substeps": self.substeps}
+
+    def physical_step(self):
+        """Physical time of one BDF2 step [nominal chords / a_inf]."""
         from flutter_sim.aero.euler.motion import SEMICHORD
+
+        return self.ds / self.substeps * SEMICHORD / self.source.mach
+
+    def reset(self):
+        """From the steady flow, one loop step's worth of BDF2 steps at rest (the first sample)."""
         from flutter_sim.aero.euler.source import steady_flow
         from flutter_sim.aero.euler.unsteady import UnsteadyRun
 
         src = self.source
-        flow, _ = steady_flow(src.grid, src.mach, 0.0, src.scheme)   # cached on disk by the source
-        physical_step = self.ds / self.substeps * SEMICHORD / src.mach   # nominal chords / a_inf
-        self.run = UnsteadyRun(flow, src.kinematics, physical_step, src.motion, src.dual_time)
-
-    def _inputs(self, start, end):
-        tau = np.arange(1, self.substeps + 1)[:, None] / self.substeps
-        x0, v0, x1, v1 = start[:3], start[3:6], end[:3], end[3:6]
-        h00, h10 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau
-        h01, h11 = -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
-        d00, d10 = 6 * tau**2 - 6 * tau, 3 * tau**2 - 4 * tau + 1
-        d01, d11 = -6 * tau**2 + 6 * tau, 3 * tau**2 - 2 * tau
-        disp = h00 * x0 + h10 * self.ds * v0 + h01 * x1 + h11 * self.ds * v1
-        rate = (d00 * x0 + d01 * x1) / self.ds + d10 * v0 + d11 * v1
-        return disp, rate
+        flow, _ = steady_flow(src.grid, src.mach, 0.0, src.scheme)   # cached on disk
+        self.run = UnsteadyRun(flow, src.kinematics, self.physical_step(), src.motion, src.dual_time)
+        self._last_trial = None
+        rest = np.zeros(3)
+        for _ in range(self.substeps):
+            self.rest_loads = self.run.step(rest, rest)
+        if self._jacobian is None:   # once per stepper: the same flow state after every reset
+            self._jacobian = self._finite_difference_jacobian()
+            self._last_trial = None
 
     def _advance(self, start, end):
-        disp, rate = self._inputs(np.asarray(start, float), np.asarray(end, float))
+        ends = Motion(self.ds, np.vstack([start[:3], end[:3]]), np.vstack([start[3:6], end[3:6]]))
         loads = None
-        for xi, xi_rate in zip(disp, rate):
-            loads = self.run.step(xi, xi_rate)
+        for row in _hermite_substeps(ends, self.substeps)[1:]:
+            loads = self.run.step(row[:3], row[3:])
         return loads
 
     def trial(self, start, end):
+        """Loads at the end of the step to ``end``; the flow is restored, and the stepped flow
+        kept for a `commit` to the same end point (which then costs no second run)."""
+        start, end = np.asarray(start, float), np.asarray(end, float)
         saved = _saved_run_state(self.run)
         try:
-            return self._advance(start, end)
+            loads = self._advance(start, end)
+            self._last_trial = (start.copy(), end.copy(), _saved_run_state(self.run), loads)
+            return loads
         finally:
             _restore_run_state(self.run, saved)
 
     def commit(self, start, end):
+        start, end = np.asarray(start, float), np.asarray(end, float)
+        last, self._last_trial = self._last_trial, None
+        if last is not None and np.array_equal(last[0], start) and np.array_equal(last[1], end):
+            _restore_run_state(self.run, last[2])
+            return last[3]
         return self._advance(start, end)
 
     def load_jacobian(self):
-        return None
+        """d loads(end) / d end (3, 6): finite differences of `trial` at the first sample."""
+        return self._jacobian.copy()
 
+    def _finite_difference_jacobian(self):
+        rest = np.zeros(self.motion_size)
+        base = self.trial(rest, rest)
+        return np.column_stack([(self.trial(rest, JACOBIAN_STEP * unit) - base) / JACOBIAN_STEP
+                                for unit in np.eye(self.motion_size)])
+
+    def step_motion(self, motion):
+        """Loads (n, 3) of a sampled motion (`source.Motion` at the source's ds, at rest at its
+        first sample), stepped sample by sample: `EulerSource.simulate` one step at a time."""
+        check_motion_step(self.source, motion)
+        if abs(self.ds - self.source.ds) > 1e-9 * self.source.ds or self.substeps != self.source.steps_per_sample:
+            raise InputError("step_motion needs the stepper at the source's ds and steps_per_sample")
+        states = np.hstack([motion.displacement, motion.rate])
+        if np.any(states[0] != 0.0):
+            raise InputError("step_motion needs a motion at rest at its first sample")
+        self.reset()
+        loads = np.zeros((motion.n_samples, 3))
+        loads[0] = self.rest_loads
+        for n in range(1, motion.n_samples):
+            loads[n] = self.commit(states[n - 1], states[n])
+        return loads
