@@ -74,7 +74,8 @@ class AeroelasticModel:
         return np.hstack([d_a @ self.c_s, c_a])
 
 
-def build_model(params, flap_kind, mach=0.0, aero=DEFAULT_SOURCE):
+def build_model(params, flap_kind, mach=0.0, aero=DEFAULT_SOURCE, source_options=None):
     """:class:`AeroelasticModel` with the cached ROM of the geometry, flap kind, Mach number and
-    aerodynamic training source ``aero`` (a `flutter_sim.aero.registry` name)."""
-    return AeroelasticModel(params, get_rom(params, flap_kind, mach, aero=aero))
+    aerodynamic training source ``aero`` (a `flutter_sim.aero.registry` name; ``source_options``:
+    its ``for_section`` options, `rom.get_rom`)."""
+    return AeroelasticModel(params, get_rom(params, flap_kind, mach, aero=aero, source_options=source_options))

@@ -554,7 +554,7 @@ def default_training_settings(source):
 
 
 def get_rom(params, flap_kind, mach=0.0, settings=None, directory=None, rebuild=False,
-            aero=DEFAULT_SOURCE):
+            aero=DEFAULT_SOURCE, source_options=None):
     """Cached ROM of the section geometry (a, c), flap kind, Mach number and aerodynamic source.
 
     The aerodynamics depend on the geometry only (not on mu or the frequencies), so sections
@@ -575,12 +575,14 @@ def get_rom(params, flap_kind, mach=0.0, settings=None, directory=None, rebuild=
         Ignore an existing artifact.
     aero : str
         Training source name (`flutter_sim.aero.registry.SOURCES`).
+    source_options : dict, optional
+        Keyword options of the source's ``for_section`` (e.g. ``{"grid": "G0"}`` for euler).
 
     Returns
     -------
     AeroROM
     """
-    source = training_source(params, flap_kind, mach, aero)
+    source = training_source(params, flap_kind, mach, aero, **(source_options or {}))
     return cached_rom(source, settings or default_training_settings(source), directory, rebuild)
 
 

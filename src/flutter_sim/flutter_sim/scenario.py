@@ -14,6 +14,7 @@ Mapping form (YAML or CLI), all keys optional::
     mach: 0.0                 # inside the aerodynamic source's Mach range
     aero: vortex              # training source of the ROM (flutter_sim.aero.registry): vortex | possio
     plant: rom                # rom: structure + the source's ROM; full: structure + the source itself
+    aero_grid: null           # CFD grid of the euler source (G0 test grid .. G3; null: its default, G1)
     speed_ratio: 1.05         # v* / v*_f(open loop); or speed: 0.5 (v*), not both
     dt_s: 0.001
     process_noise: 0.0        # intensity of white disturbance load coefficients [C_l, C_m, C_beta]
@@ -82,6 +83,7 @@ class Scenario:
     mach: float = 0.0
     aero: str = DEFAULT_SOURCE
     plant: str = DEFAULT_PLANT_KIND
+    aero_grid: Optional[str] = None
     speed: Optional[float] = None
     speed_ratio: Optional[float] = None
     dt_s: float = 1e-3
@@ -122,6 +124,13 @@ class Scenario:
             registry.check_mach(self.aero, self.mach)
         except InputError as exc:
             raise InputError(f"scenario.aero/mach: {exc}") from None
+        if self.aero_grid is not None:
+            if self.aero != "euler":
+                raise InputError(f"scenario.aero_grid applies to the euler source only (aero is {self.aero!r})")
+            from .aero.euler.grid import GRID_LEVELS
+            if self.aero_grid not in GRID_LEVELS:
+                raise InputError(f"scenario.aero_grid: unknown grid {self.aero_grid!r}; "
+                                 f"known: {', '.join(GRID_LEVELS)}")
         if self.plant not in PLANT_KINDS:
             raise InputError(f"scenario.plant must be one of {', '.join(PLANT_KINDS)}, got {self.plant!r}")
         if self.plant == "full":
@@ -281,19 +290,24 @@ def scenario_parameters(scenario):
     return structure.resolve_parameters(preset=scenario.preset, params_file=scenario.params_file)
 
 
+def source_options(scenario):
+    """Options of the scenario's aerodynamic source (``for_section`` keywords): its CFD grid."""
+    return {} if scenario.aero_grid is None else {"grid": scenario.aero_grid}
+
+
 @functools.lru_cache(maxsize=16)
-def _model(params, flap, mach, aero):
-    return build_model(params, flap, mach, aero)
+def _model(params, flap, mach, aero, grid=None):
+    return build_model(params, flap, mach, aero, source_options=None if grid is None else {"grid": grid})
 
 
 def scenario_model(scenario):
     """The coupled aeroelastic model of the scenario's section, flap, Mach and source (cached)."""
-    return _model(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero)
+    return _model(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero, scenario.aero_grid)
 
 
 @functools.lru_cache(maxsize=16)
-def _open_loop_flutter(params, flap, mach, aero):
-    model = _model(params, flap, mach, aero)
+def _open_loop_flutter(params, flap, mach, aero, grid=None):
+    model = _model(params, flap, mach, aero, grid)
     try:
         result = find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu)
     except ValueError as exc:  # e.g. a section already unstable at the lowest speed
@@ -307,7 +321,8 @@ def _open_loop_flutter(params, flap, mach, aero):
 
 def open_loop_flutter(scenario):
     """Open-loop `flutter.FlutterResult` of the scenario's model (cached per section/flap/Mach)."""
-    return _open_loop_flutter(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero)
+    return _open_loop_flutter(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero,
+                              scenario.aero_grid)
 
 
 def plant_speed(scenario):
@@ -358,5 +373,6 @@ def build_plant(scenario):
     to the source ``aero`` itself (``plant: full``, still air: checked by `Scenario`)."""
     model, v_star, config = scenario_model(scenario), plant_speed(scenario), plant_config(scenario)
     if scenario.plant == "full":
-        return FullOrderPlant.for_section(model, v_star, scenario.aero, scenario.flap, scenario.mach, config)
+        return FullOrderPlant.for_section(model, v_star, scenario.aero, scenario.flap, scenario.mach, config,
+                                          source_options=source_options(scenario))
     return DiscretePlant(model, v_star, config, gust=gust_input(scenario))
