@@ -1,19 +1,34 @@
-"""ROM plant against full-order vortex plant: open and closed loop, below and above flutter.
+#!/usr/bin/env python3
+"""ROM plant against full-order plant (vortex, Euler): where the ROM-designed loop holds.
 
-For each speed ratio and controller (none, lqg), the same scenario (pitch-rate kick of 5 deg/s,
-1 s) runs on the ROM plant and on the full-order plant; prints the pitch growth rate and
-frequency of each, their gap in units of omega_f (the eigenvalue shift a relative load error
-of that size would give), the largest pitch difference over the peak, and the ROM's own
-error against the solver at the flutter frequency (the yardstick). Writes
-``full_vs_rom.csv`` and one PNG of the time histories per case into OUT_DIR.
+Sections (the first argument):
 
-Usage: .venv/bin/python scripts/full_plant_comparison.py [OUT_DIR] [--ratios 0.9 1.05 1.15]
+* ``vortex [OUT_DIR] [--ratios 0.9 1.05 1.15]``: for each speed ratio and controller (none,
+  lqg), the same scenario (pitch-rate kick of 5 deg/s, 1 s) on the ROM plant and on the
+  full-order vortex plant; prints the pitch growth rate and frequency of each, their gap in
+  units of omega_f, the largest pitch difference over the peak, and the ROM's own error against
+  the solver at the flutter frequency (the yardstick). Writes ``full_vs_rom.csv`` and one PNG
+  of the time histories per case into OUT_DIR.
+* ``euler [--grid G0] [--small-mach 0.5] [--mach 0.8] [--ratios ...] [--flaps plain morph4]``:
+  writes docs/validation/full_order.md (+ PNGs, CSV) from two studies on the Euler source:
+  (1) small amplitude, transpiration, Mach 0.5: ROM plant against full plant, open loop and
+  LQG, below and above v*_f; (2) large amplitude, ALE (the grid moves and deforms with the
+  motion), transonic Mach: a 100 deg/s pitch-rate kick, open loop (limit cycle or unbounded
+  growth, against speed) and the LQG designed on the (transpiration) ROM at the plant speed
+  with the actuator limits (+-15 deg, 300 deg/s), per flap: the speed range where the
+  ROM-designed law holds on the full plant. Every case is saved under
+  docs/validation/full_order/cases/ when done, so a rerun resumes (``--redo`` recomputes).
+
+Usage: .venv/bin/python scripts/full_plant_comparison.py vortex [OUT_DIR] [--ratios ...]
+       nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler [options]
 """
 import argparse
 import csv
+import json
 import math
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -23,24 +38,32 @@ for package in ("flutter_sim", "flutter_controller"):
 
 from flutter_controller.builtin import make_controller  # noqa: E402
 from flutter_controller.simulation import plot_responses, simulate  # noqa: E402
+from flutter_sim.errors import InputError  # noqa: E402
 from flutter_sim.rom import frequency_response, training_source  # noqa: E402
-from flutter_sim.scenario import Scenario, open_loop_flutter, scenario_model  # noqa: E402
+from flutter_sim.scenario import Scenario, open_loop_flutter, plant_config, plant_speed, scenario_model  # noqa: E402
+
+OUT = os.path.join(ROOT, "docs", "validation")
+PARTS = os.path.join(OUT, "full_order")
+CASES = os.path.join(PARTS, "cases")
+LARGE_KICK_DEG_S = 100.0
+# Envelope classes of the last third of a run (rate of max |alpha| per window of ~a period).
+STEADY_RATE_PER_S = 0.5
 
 
-def growth_and_frequency(result):
-    """Rate [1/s] and angular frequency [rad/s] of the pitch peaks after 0.1 s."""
+def growth_and_frequency(result, after_s=0.1):
+    """Rate [1/s] and angular frequency [rad/s] of the pitch peaks after ``after_s``."""
     pitch, t = result.pitch, result.time_s
     peaks = [k for k in range(1, pitch.size - 1)
-             if pitch[k] > pitch[k - 1] and pitch[k] >= pitch[k + 1] and t[k] > 0.1]
+             if pitch[k] > pitch[k - 1] and pitch[k] >= pitch[k + 1] and t[k] > after_s]
     return np.polyfit(t[peaks], np.log(pitch[peaks]), 1)[0], 2 * math.pi / np.mean(np.diff(t[peaks]))
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def vortex_section(argv):
+    parser = argparse.ArgumentParser(prog="full_plant_comparison.py vortex")
     parser.add_argument("out_dir", nargs="?", default="full_vs_rom")
     parser.add_argument("--ratios", type=float, nargs="+", default=[0.9, 1.05, 1.15])
     parser.add_argument("--duration", type=float, default=1.0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     os.makedirs(args.out_dir, exist_ok=True)
 
     base = Scenario(duration_s=args.duration).quiet()
@@ -73,6 +96,274 @@ def main():
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows(rows)
+
+
+# ---- Euler ---------------------------------------------------------------------------------
+
+class _RecordingPlant:
+    """A plant whose steps are recorded, so that a run the full plant cannot finish (the flow
+    solver diverges, the coupling does not converge) keeps its history up to there."""
+
+    def __init__(self, plant):
+        self.plant, self.states, self.applied = plant, [], []
+
+    def __getattr__(self, name):
+        return getattr(self.plant, name)
+
+    def reset(self, *args):
+        self.states, self.applied = [], []
+        return self.plant.reset(*args)
+
+    def step(self, command):
+        self.states.append(self.plant.state.copy())
+        applied = self.plant.step(command)
+        self.applied.append(applied)
+        return applied
+
+
+def _full_plant(scenario, motion):
+    """The full-order Euler plant of ``scenario`` with the source in ``motion`` mode (the ROM and
+    the controller's model stay those of the scenario: transpiration)."""
+    from flutter_sim.aero.euler_stepping import EulerStepper
+    from flutter_sim.full_plant import FullOrderPlant, aerodynamic_step
+
+    model, v_star, config = scenario_model(scenario), plant_speed(scenario), plant_config(scenario)
+    source = training_source(model.params, scenario.flap, scenario.mach, "euler", grid=scenario.aero_grid,
+                             motion=motion, progress=False)
+    return FullOrderPlant(model, v_star, EulerStepper(source, aerodynamic_step(model.params, v_star, config.dt_s)), config)
+
+
+def _envelope(time_s, pitch, window_s=0.1):
+    """(window end times, max |alpha| per window) over consecutive windows after 0.05 s."""
+    edges = np.arange(0.05, time_s[-1] + 1e-9, window_s)
+    ends, peaks = [], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (time_s >= lo) & (time_s < hi)
+        if inside.any():
+            ends.append(hi)
+            peaks.append(np.max(np.abs(pitch[inside])))
+    return np.array(ends), np.array(peaks)
+
+
+def _case_metrics(time_s, state, applied, dt_s, limit_rad):
+    pitch = state[:, 1]
+    ends, peaks = _envelope(time_s, pitch)
+    tail = slice(len(peaks) * 2 // 3, None)
+    late_rate = (np.polyfit(ends[tail], np.log(peaks[tail]), 1)[0] if len(peaks[tail]) >= 2 else float("nan"))
+    return {"first_envelope_deg": math.degrees(peaks[0]) if len(peaks) else float("nan"),
+            "final_envelope_deg": math.degrees(peaks[-1]) if len(peaks) else float("nan"),
+            "late_rate_per_s": float(late_rate),
+            "max_flap_deg": math.degrees(float(np.max(np.abs(state[:, 2])))),
+            "saturated_fraction": float(np.mean(np.abs(np.abs(applied) - limit_rad) < 1e-12)) if limit_rad else 0.0,
+            "simulated_s": float(len(time_s) * dt_s)}
+
+
+def _classify(metrics, status):
+    if status != "ok":
+        return status
+    rate = metrics["late_rate_per_s"]
+    if not math.isfinite(rate):
+        return "too short to tell"
+    if rate > STEADY_RATE_PER_S:
+        return "grows"
+    if rate < -STEADY_RATE_PER_S:
+        return "decays"
+    return f"limit cycle {metrics['final_envelope_deg']:.2f} deg"
+
+
+def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
+    """Run (or load) one case; returns its saved record (metrics, status, histories)."""
+    path = os.path.join(CASES, key + ".npz")
+    if os.path.exists(path) and not redo:
+        with np.load(path) as data:
+            return json.loads(str(data["record"])), data["time_s"], data["state"], data["applied"]
+    controller = make_controller(controller_name, scenario)
+    from flutter_sim.scenario import build_plant
+
+    plant = _RecordingPlant(build_plant(scenario) if plant_kind == "rom" else _full_plant(scenario, motion))
+    status, start = "ok", time.process_time()
+    try:
+        simulate(scenario, controller, plant=plant, progress=True)
+    except InputError as exc:
+        status = f"stopped at {len(plant.states) * scenario.dt_s:.3f} s: {exc}"
+    cpu = time.process_time() - start
+    state = np.array(plant.states)
+    applied = np.array(plant.applied)
+    time_s = scenario.dt_s * np.arange(len(state))
+    limit = math.radians(scenario.flap_angle_limit_deg) if scenario.flap_angle_limit_deg else 0.0
+    record = {"key": key, "flap": scenario.flap, "speed_ratio": scenario.speed_ratio, "controller": controller_name,
+              "plant": plant_kind, "motion": motion, "mach": scenario.mach, "grid": scenario.aero_grid,
+              "v_star": plant_speed(scenario), "status": status, "cpu_s": cpu,
+              **_case_metrics(time_s, state, applied, scenario.dt_s, limit)}
+    record["verdict"] = _classify(record, status)
+    os.makedirs(CASES, exist_ok=True)
+    np.savez(path, record=json.dumps(record), time_s=time_s, state=state, applied=applied)
+    return record, time_s, state, applied
+
+
+def _small_amplitude(args, bar):
+    """ROM vs full plant at Mach args.small_mach, transpiration, 5 deg/s kick, 0.4 s."""
+    base = Scenario(aero="euler", mach=args.small_mach, aero_grid=args.grid, duration_s=0.4).quiet()
+    model, flutter = scenario_model(base), open_loop_flutter(base)
+    omega_f = flutter.frequency_ratio * model.params.omega_alpha
+    nrmse = float(np.max(model.rom.validation_nrmse))
+    lines = [f"## Small amplitude: ROM plant against full plant (Euler {args.grid}, Mach {args.small_mach:g}, "
+             "transpiration)", "",
+             f"Open-loop v*_f of the {args.grid} ROM {flutter.flutter_speed:.4f} (omega_f/omega_alpha "
+             f"{flutter.frequency_ratio:.3f}); 5 deg/s pitch-rate kick, 0.4 s, quiet sensors, actuator limits on. "
+             f"Yardstick: the ROM's largest held-out NRMSE ({100 * nrmse:.2f} %) x omega_f = {nrmse * omega_f:.3f} 1/s "
+             "(a relative load error e moves a root by about e |lambda|).", "",
+             "| v* / v*_f | controller | rate ROM [1/s] | rate full [1/s] | gap [1/s] | freq ROM / full [rad/s] "
+             "| max pitch difference / peak | full plant CPU [s] |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for ratio in args.small_ratios:
+        for controller in ("none", "lqg"):
+            scenario = base.with_changes(speed_ratio=ratio)
+            runs = {}
+            for kind in ("rom", "full"):
+                key = f"small_{args.grid}_M{args.small_mach:g}_{ratio:g}_{controller}_{kind}"
+                runs[kind] = _run_case(key, scenario, controller, kind, "transpiration", args.redo)
+                bar.update()
+            (rom_record, t, rom_state, _), (full_record, _, full_state, _) = runs["rom"], runs["full"]
+            rates = [growth_and_frequency(_Pitch(t, s), after_s=0.05) for s in (rom_state, full_state)]
+            peak = np.max(np.abs(rom_state[:, 1]))
+            n = min(len(rom_state), len(full_state))
+            diff = np.max(np.abs(rom_state[:n, 1] - full_state[:n, 1])) / peak
+            lines.append(f"| {ratio:g} | {controller} | {rates[0][0]:+.3f} | {rates[1][0]:+.3f} | "
+                         f"{abs(rates[1][0] - rates[0][0]):.3f} | {rates[0][1]:.1f} / {rates[1][1]:.1f} | "
+                         f"{100 * diff:.1f} % | {full_record['cpu_s']:.0f} |")
+    return lines
+
+
+class _Pitch:
+    """The two fields of a SimulationResult `growth_and_frequency` reads."""
+
+    def __init__(self, time_s, state):
+        self.time_s, self.pitch = time_s, state[:, 1]
+
+
+def _large_amplitude(args, bar):
+    """ALE at transonic Mach: open loop (limit cycle?) and the ROM-designed LQG, per flap."""
+    records = []
+    for flap in args.flaps:
+        base = Scenario(aero="euler", mach=args.mach, aero_grid=args.grid, flap=flap, duration_s=args.duration,
+                        pitch_rate_deg_s=LARGE_KICK_DEG_S).quiet()
+        flutter = open_loop_flutter(base)
+        for ratio in args.ratios:
+            scenario = base.with_changes(speed_ratio=ratio)
+            for controller in ("none", "lqg"):
+                if controller == "none" and flap not in args.open_loop_flaps:
+                    continue
+                for kind in ("rom", "full"):
+                    key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}"
+                    record = _run_case(key, scenario, controller, kind, "ale", args.redo)[0]
+                    record["flutter_speed"] = flutter.flutter_speed
+                    records.append(record)
+                    bar.update()
+    return records
+
+
+def _large_tables(args, records):
+    lines = [f"## Large amplitude: ALE, Mach {args.mach:g}, Euler {args.grid}", "",
+             f"{LARGE_KICK_DEG_S:g} deg/s pitch-rate kick, {args.duration:g} s, quiet sensors; the full plant's source "
+             "moves and deforms the grid with the motion (ALE), the ROM and the LQG are those of the transpiration "
+             f"source on {args.grid} (the LQG designed at the plant speed, actuator limits +-15 deg, 300 deg/s). "
+             "Envelope: max |alpha| per 0.1 s window; late rate: its growth rate over the last third of the run "
+             f"(|rate| < {STEADY_RATE_PER_S:g} 1/s: a limit cycle).", "",
+             "| flap | v* / v*_f | v* | controller | plant | first / final envelope [deg] | late rate [1/s] "
+             "| max flap [deg] | flap at its angle limit | verdict | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in records:
+        lines.append(f"| {r['flap']} | {r['speed_ratio']:g} | {r['v_star']:.4f} | {r['controller']} | {r['plant']} | "
+                     f"{r['first_envelope_deg']:.3f} / {r['final_envelope_deg']:.3f} | {r['late_rate_per_s']:+.2f} | "
+                     f"{r['max_flap_deg']:.2f} | {100 * r['saturated_fraction']:.0f} % | {r['verdict']} | {r['cpu_s']:.0f} |")
+    lines += ["", "### Where the ROM-designed LQG holds on the full plant", "",
+              "| flap | speed ratios run | LQG suppresses flutter on the full Euler plant (ALE) | on the ROM plant |",
+              "| --- | --- | --- | --- |"]
+    for flap in args.flaps:
+        closed = {(r["plant"], r["speed_ratio"]): r for r in records if r["flap"] == flap and r["controller"] == "lqg"}
+        ratios = sorted({ratio for _, ratio in closed})
+
+        def held(plant):
+            good = [ratio for ratio in ratios if (plant, ratio) in closed and closed[(plant, ratio)]["verdict"] == "decays"]
+            return ", ".join(f"{ratio:g}" for ratio in good) or "none"
+
+        lines.append(f"| {flap} | {', '.join(f'{x:g}' for x in ratios)} | {held('full')} | {held('rom')} |")
+    return lines
+
+
+def _plot_large(args, records, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for flap in args.flaps:
+        for controller, axis in (("none", axes[0]), ("lqg", axes[1])):
+            for plant, style in (("full", "o-"), ("rom", "s--")):
+                rows = [r for r in records if r["flap"] == flap and r["controller"] == controller and r["plant"] == plant]
+                if rows:
+                    axis.semilogy([r["speed_ratio"] for r in rows], [r["final_envelope_deg"] for r in rows], style,
+                                  label=f"{flap}, {plant} plant")
+    axes[0].set_title(f"open loop, final pitch envelope (Mach {args.mach:g}, {args.grid}, ALE)")
+    axes[1].set_title("LQG (designed on the ROM), final pitch envelope")
+    for axis in axes:
+        axis.set_xlabel("v* / v*_f")
+        axis.set_ylabel("max |alpha| over the last 0.1 s [deg]")
+        axis.grid(True, which="both", alpha=0.3)
+        axis.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def euler_section(argv):
+    from tqdm import tqdm
+
+    parser = argparse.ArgumentParser(prog="full_plant_comparison.py euler")
+    parser.add_argument("--grid", default="G0")
+    parser.add_argument("--small-mach", type=float, default=0.5)
+    parser.add_argument("--small-ratios", type=float, nargs="+", default=[0.9, 1.1])
+    parser.add_argument("--mach", type=float, default=0.8)
+    parser.add_argument("--ratios", type=float, nargs="+", default=[1.1, 1.5, 2.0])
+    parser.add_argument("--flaps", nargs="+", default=["plain", "morph4"])
+    parser.add_argument("--open-loop-flaps", nargs="+", default=["plain"])
+    parser.add_argument("--duration", type=float, default=0.5)
+    parser.add_argument("--skip-small", action="store_true")
+    parser.add_argument("--redo", action="store_true", help="recompute the cases already saved")
+    args = parser.parse_args(argv)
+    n_large = sum(len(args.ratios) * (2 if flap in args.open_loop_flaps else 1) * 2 for flap in args.flaps)
+    n_small = 0 if args.skip_small else 4 * len(args.small_ratios)
+    lines = ["# Full-order plant: the ROM-designed loop on the Euler solver itself", "",
+             "Generated by `nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler "
+             + " ".join(argv) + "` (cases cached under `docs/validation/full_order/cases/`).", ""]
+    with tqdm(total=n_small + n_large, desc="full-order cases", unit="case") as bar:
+        if not args.skip_small:
+            lines += _small_amplitude(args, bar) + [""]
+        records = _large_amplitude(args, bar)
+    lines += _large_tables(args, records)
+    png = os.path.join(PARTS, "large_amplitude.png")
+    _plot_large(args, records, png)
+    lines += ["", f"![final pitch envelope against speed](full_order/{os.path.basename(png)})"]
+    with open(os.path.join(PARTS, "large_amplitude.csv"), "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(records[0]))
+        writer.writeheader()
+        writer.writerows(records)
+    with open(os.path.join(OUT, "full_order.md"), "w") as handle:
+        handle.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main():
+    sections = {"vortex": vortex_section, "euler": euler_section}
+    if len(sys.argv) < 2 or sys.argv[1] not in sections:
+        print(f"usage: full_plant_comparison.py {{{'|'.join(sections)}}} [options] (see the module docstring)",
+              file=sys.stderr)
+        sys.exit(2)
+    try:
+        sections[sys.argv[1]](sys.argv[2:])
+    except InputError as exc:
+        print(f"full_plant_comparison.py: {exc}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
