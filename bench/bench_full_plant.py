@@ -15,7 +15,7 @@ per step and the inner pseudo-time iterations per BDF2 step. Needs the Euler ROM
 (cached in $FLUTTER_CACHE_DIR/rom, else trained first: minutes of CPU).
 
 Usage: .venv/bin/python bench/bench_full_plant.py [--speed-ratio 1.05] [--steps 300]
-           [--euler-grids G0 G1] [--euler-steps 40]
+           [--euler-grids G0 [G1]] [--euler-steps 40]
 """
 import argparse
 import os
@@ -50,7 +50,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speed-ratio", type=float, default=1.05)
     parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--euler-grids", nargs="*", default=["G0", "G1"], metavar="GRID")
+    parser.add_argument("--euler-grids", nargs="*", default=["G0"], metavar="GRID",
+                        help="Euler grids to time (default G0; G1 needs its ROM cached, else 5 CPU minutes)")
     parser.add_argument("--euler-steps", type=int, default=40)
     args = parser.parse_args()
     vortex_costs(args)
