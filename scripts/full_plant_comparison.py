@@ -46,7 +46,7 @@ OUT = os.path.join(ROOT, "docs", "validation")
 PARTS = os.path.join(OUT, "full_order")
 CASES = os.path.join(PARTS, "cases")
 LARGE_KICK_DEG_S = 100.0
-# Envelope classes of the last third of a run (rate of max |alpha| per window of ~a period).
+# Envelope classes by the growth rate of the |alpha| peaks over the second half of a run.
 STEADY_RATE_PER_S = 0.5
 
 
@@ -133,29 +133,19 @@ def _full_plant(scenario, motion):
     return FullOrderPlant(model, v_star, EulerStepper(source, aerodynamic_step(model.params, v_star, config.dt_s)), config)
 
 
-def _envelope(time_s, pitch, window_s=0.1):
-    """(window end times, max |alpha| per window) over consecutive windows after 0.05 s."""
-    edges = np.arange(0.05, time_s[-1] + 1e-9, window_s)
-    ends, peaks = [], []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        inside = (time_s >= lo) & (time_s < hi)
-        if inside.any():
-            ends.append(hi)
-            peaks.append(np.max(np.abs(pitch[inside])))
-    return np.array(ends), np.array(peaks)
-
-
-def _case_metrics(time_s, state, applied, dt_s, limit_rad):
-    pitch = state[:, 1]
-    ends, peaks = _envelope(time_s, pitch)
-    tail = slice(len(peaks) * 2 // 3, None)
-    late_rate = (np.polyfit(ends[tail], np.log(peaks[tail]), 1)[0] if len(peaks[tail]) >= 2 else float("nan"))
-    return {"first_envelope_deg": math.degrees(peaks[0]) if len(peaks) else float("nan"),
-            "final_envelope_deg": math.degrees(peaks[-1]) if len(peaks) else float("nan"),
+def _case_metrics(time_s, state, applied, limit_rad):
+    """Envelope metrics of a run from the peaks of |alpha| (every half period) after 0.05 s."""
+    pitch = np.abs(state[:, 1])
+    peaks = np.array([k for k in range(1, pitch.size - 1)
+                      if pitch[k] > pitch[k - 1] and pitch[k] >= pitch[k + 1] and time_s[k] > 0.05], dtype=int)
+    late = peaks[time_s[peaks] >= time_s[-1] / 2] if peaks.size else peaks
+    late_rate = np.polyfit(time_s[late], np.log(pitch[late]), 1)[0] if late.size >= 3 else float("nan")
+    return {"first_envelope_deg": math.degrees(pitch[peaks[0]]) if peaks.size else float("nan"),
+            "final_envelope_deg": math.degrees(pitch[peaks[-1]]) if peaks.size else float("nan"),
             "late_rate_per_s": float(late_rate),
             "max_flap_deg": math.degrees(float(np.max(np.abs(state[:, 2])))),
             "saturated_fraction": float(np.mean(np.abs(np.abs(applied) - limit_rad) < 1e-12)) if limit_rad else 0.0,
-            "simulated_s": float(len(time_s) * dt_s)}
+            "simulated_s": float(time_s[-1] + time_s[1]) if time_s.size > 1 else 0.0}
 
 
 def _classify(metrics, status):
@@ -168,15 +158,19 @@ def _classify(metrics, status):
         return "grows"
     if rate < -STEADY_RATE_PER_S:
         return "decays"
-    return f"limit cycle {metrics['final_envelope_deg']:.2f} deg"
+    return f"steady amplitude {metrics['final_envelope_deg']:.2f} deg"
 
 
 def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     """Run (or load) one case; returns its saved record (metrics, status, histories)."""
     path = os.path.join(CASES, key + ".npz")
+    limit = math.radians(scenario.flap_angle_limit_deg) if scenario.flap_angle_limit_deg else 0.0
     if os.path.exists(path) and not redo:
         with np.load(path) as data:
-            return json.loads(str(data["record"])), data["time_s"], data["state"], data["applied"]
+            record, time_s, state, applied = json.loads(str(data["record"])), data["time_s"], data["state"], data["applied"]
+        record.update(_case_metrics(time_s, state, applied, limit))   # the metrics as defined now
+        record["verdict"] = _classify(record, record["status"])
+        return record, time_s, state, applied
     controller = make_controller(controller_name, scenario)
     from flutter_sim.scenario import build_plant
 
@@ -190,11 +184,10 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     state = np.array(plant.states)
     applied = np.array(plant.applied)
     time_s = scenario.dt_s * np.arange(len(state))
-    limit = math.radians(scenario.flap_angle_limit_deg) if scenario.flap_angle_limit_deg else 0.0
     record = {"key": key, "flap": scenario.flap, "speed_ratio": scenario.speed_ratio, "controller": controller_name,
               "plant": plant_kind, "motion": motion, "mach": scenario.mach, "grid": scenario.aero_grid,
               "v_star": plant_speed(scenario), "status": status, "cpu_s": cpu,
-              **_case_metrics(time_s, state, applied, scenario.dt_s, limit)}
+              **_case_metrics(time_s, state, applied, limit)}
     record["verdict"] = _classify(record, status)
     os.makedirs(CASES, exist_ok=True)
     np.savez(path, record=json.dumps(record), time_s=time_s, state=state, applied=applied)
@@ -242,8 +235,10 @@ class _Pitch:
 
 
 def _large_amplitude(args, bar):
-    """ALE at transonic Mach: open loop (limit cycle?) and the ROM-designed LQG, per flap."""
-    records = []
+    """ALE at transonic Mach: open loop (limit cycle?) and the ROM-designed LQG, per flap.
+
+    Returns the case records and ``{key: (time_s, alpha)}``."""
+    records, histories = [], {}
     for flap in args.flaps:
         base = Scenario(aero="euler", mach=args.mach, aero_grid=args.grid, flap=flap, duration_s=args.duration,
                         pitch_rate_deg_s=LARGE_KICK_DEG_S).quiet()
@@ -254,12 +249,13 @@ def _large_amplitude(args, bar):
                 if controller == "none" and flap not in args.open_loop_flaps:
                     continue
                 for kind in ("rom", "full"):
-                    key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}"
-                    record = _run_case(key, scenario, controller, kind, "ale", args.redo)[0]
+                    key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}_{args.duration:g}s"
+                    record, time_s, state, _ = _run_case(key, scenario, controller, kind, "ale", args.redo)
                     record["flutter_speed"] = flutter.flutter_speed
                     records.append(record)
+                    histories[key] = (time_s, state[:, 1])
                     bar.update()
-    return records
+    return records, histories
 
 
 def _large_tables(args, records):
@@ -267,8 +263,9 @@ def _large_tables(args, records):
              f"{LARGE_KICK_DEG_S:g} deg/s pitch-rate kick, {args.duration:g} s, quiet sensors; the full plant's source "
              "moves and deforms the grid with the motion (ALE), the ROM and the LQG are those of the transpiration "
              f"source on {args.grid} (the LQG designed at the plant speed, actuator limits +-15 deg, 300 deg/s). "
-             "Envelope: max |alpha| per 0.1 s window; late rate: its growth rate over the last third of the run "
-             f"(|rate| < {STEADY_RATE_PER_S:g} 1/s: a limit cycle).", "",
+             "Envelope: the peaks of |alpha| (every half period) after 0.05 s, first and last; late rate: their "
+             f"growth rate over the second half of the run (|rate| < {STEADY_RATE_PER_S:g} 1/s: steady amplitude, "
+             "on the full plant a limit cycle; the ROM plant is linear).", "",
              "| flap | v* / v*_f | v* | controller | plant | first / final envelope [deg] | late rate [1/s] "
              "| max flap [deg] | flap at its angle limit | verdict | CPU [s] |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -291,12 +288,21 @@ def _large_tables(args, records):
     return lines
 
 
-def _plot_large(args, records, path):
+def _plot_large(args, records, histories, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4))
+    for r in records:
+        if r["controller"] == "none" and r["plant"] == "full":
+            time_s, alpha = histories[r["key"]]
+            axes[2].plot(time_s, np.degrees(alpha), lw=0.8, label=f"{r['flap']}, {r['speed_ratio']:g} v*_f")
+    axes[2].set_title("open loop, full Euler plant (ALE): alpha(t)")
+    axes[2].set_xlabel("t [s]")
+    axes[2].set_ylabel("alpha [deg]")
+    axes[2].grid(True, alpha=0.3)
+    axes[2].legend(fontsize=8)
     for flap in args.flaps:
         for controller, axis in (("none", axes[0]), ("lqg", axes[1])):
             for plant, style in (("full", "o-"), ("rom", "s--")):
@@ -304,11 +310,11 @@ def _plot_large(args, records, path):
                 if rows:
                     axis.semilogy([r["speed_ratio"] for r in rows], [r["final_envelope_deg"] for r in rows], style,
                                   label=f"{flap}, {plant} plant")
-    axes[0].set_title(f"open loop, final pitch envelope (Mach {args.mach:g}, {args.grid}, ALE)")
-    axes[1].set_title("LQG (designed on the ROM), final pitch envelope")
-    for axis in axes:
+    axes[0].set_title(f"open loop (Mach {args.mach:g}, {args.grid}, ALE)")
+    axes[1].set_title("LQG designed on the ROM, actuator limits on")
+    for axis in axes[:2]:
         axis.set_xlabel("v* / v*_f")
-        axis.set_ylabel("max |alpha| over the last 0.1 s [deg]")
+        axis.set_ylabel("last peak of |alpha| [deg]")
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
     fig.tight_layout()
@@ -339,10 +345,10 @@ def euler_section(argv):
     with tqdm(total=n_small + n_large, desc="full-order cases", unit="case") as bar:
         if not args.skip_small:
             lines += _small_amplitude(args, bar) + [""]
-        records = _large_amplitude(args, bar)
+        records, histories = _large_amplitude(args, bar)
     lines += _large_tables(args, records)
     png = os.path.join(PARTS, "large_amplitude.png")
-    _plot_large(args, records, png)
+    _plot_large(args, records, histories, png)
     lines += ["", f"![final pitch envelope against speed](full_order/{os.path.basename(png)})"]
     with open(os.path.join(PARTS, "large_amplitude.csv"), "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(records[0]))

@@ -9,15 +9,18 @@ in one step's worth of BDF2 steps, so that `step_motion` equals `simulate` on th
 
 `trial` runs the step from a saved copy of everything `UnsteadyRun.step` changes (the flow
 state, its time levels and geometry) and restores it; a `commit` to the end point of the last
-trial restores that trial's stepped flow instead of running the step again. The flow is nonlinear, so there is no
-exact load Jacobian; in transpiration mode and at small amplitude the step is nearly linear
-in its end point, so `load_jacobian` estimates it once per stepper by one-sided finite
-differences of `trial` from the first sample (``motion_size + 1`` trial steps) and the full
-plant's Newton iteration on the coupled step converges in a few passes (measured in
-tests/test_full_plant_euler.py). ``coupling_tolerance`` is the plant's stopping rule for that
-iteration: far below the loads' own accuracy (each BDF2 step converges its inner iterations by
-two orders of the residual only) but reachable, as the loads of a trial are a deterministic
-function of its end point.
+trial restores that trial's stepped flow instead of running the step again.
+
+The flow is nonlinear, so there is no exact load Jacobian. In transpiration mode at small
+amplitude the step is nearly linear in its end point (within 0.5 % at 1e-3,
+tests/test_full_plant_euler.py), so `load_jacobian` estimates it once per stepper by
+one-sided finite differences of `trial` at the first sample (``motion_size + 1`` trial steps),
+and the full plant's Newton iteration on the coupled step contracts by about 1e-4 per pass
+(G0, Mach 0.5). ``coupling_tolerance`` (1e-6 of max(1, |z|), the plant's stopping rule) then
+ends it after 2-3 passes, leaving the state within 2e-5 of its size of the fixed point: far
+below the loads' own accuracy (each BDF2 step converges its inner iterations by two orders of
+the residual only). With ALE or at large amplitude the Jacobian from rest is an approximation
+(a slower contraction; the plant stops with an error if a step needs more than 20 passes).
 """
 import copy
 
