@@ -46,7 +46,9 @@ OUT = os.path.join(ROOT, "docs", "validation")
 PARTS = os.path.join(OUT, "full_order")
 CASES = os.path.join(PARTS, "cases")
 LARGE_KICK_DEG_S = 100.0
-# Envelope classes by the growth rate of the |alpha| peaks over the second half of a run.
+# Envelope: max |alpha| per window longer than the flutter period (2 pi / omega_f <= 0.113 s
+# here); classes by the rate of its change from the first window to the last.
+ENVELOPE_WINDOW_S = 0.12
 STEADY_RATE_PER_S = 0.5
 
 
@@ -133,22 +135,34 @@ def _full_plant(scenario, motion):
     return FullOrderPlant(model, v_star, EulerStepper(source, aerodynamic_step(model.params, v_star, config.dt_s)), config)
 
 
-def _case_metrics(time_s, state, applied, limit_rad):
-    """Envelope metrics of a run from the peaks of |alpha| (every half period) after 0.05 s."""
+def _case_metrics(time_s, state, applied, limit_rad, rate_limit_rad_s):
+    """Envelope metrics of a run: max |alpha| over windows of ENVELOPE_WINDOW_S (longer than
+    the flutter period): the first after 0.05 s, the last two; the late rate is
+    ln(last / second last) / ENVELOPE_WINDOW_S [1/s] (the kick's transient has died out)."""
     pitch = np.abs(state[:, 1])
-    peaks = np.array([k for k in range(1, pitch.size - 1)
-                      if pitch[k] > pitch[k - 1] and pitch[k] >= pitch[k + 1] and time_s[k] > 0.05], dtype=int)
-    late = peaks[time_s[peaks] >= time_s[-1] / 2] if peaks.size else peaks
-    late_rate = np.polyfit(time_s[late], np.log(pitch[late]), 1)[0] if late.size >= 3 else float("nan")
-    return {"first_envelope_deg": math.degrees(pitch[peaks[0]]) if peaks.size else float("nan"),
-            "final_envelope_deg": math.degrees(pitch[peaks[-1]]) if peaks.size else float("nan"),
-            "late_rate_per_s": float(late_rate),
+    end = time_s[-1]
+
+    def envelope(lo, hi):
+        return float(np.max(pitch[(time_s > lo) & (time_s <= hi)]))
+
+    enough = end >= 0.05 + 2 * ENVELOPE_WINDOW_S
+    nan = float("nan")
+    first = envelope(0.05, 0.05 + ENVELOPE_WINDOW_S) if enough else nan
+    last = envelope(end - ENVELOPE_WINDOW_S, end) if enough else nan
+    before = envelope(end - 2 * ENVELOPE_WINDOW_S, end - ENVELOPE_WINDOW_S) if enough else nan
+    return {"first_envelope_deg": math.degrees(first), "max_pitch_deg": math.degrees(float(np.max(pitch))),
+            "final_envelope_deg": math.degrees(last),
+            "late_rate_per_s": float(np.log(last / before) / ENVELOPE_WINDOW_S) if enough else nan,
             "max_flap_deg": math.degrees(float(np.max(np.abs(state[:, 2])))),
             "saturated_fraction": float(np.mean(np.abs(np.abs(applied) - limit_rad) < 1e-12)) if limit_rad else 0.0,
+            "rate_limited_fraction": (float(np.mean(np.abs(np.diff(applied)) >= rate_limit_rad_s * (time_s[1] - time_s[0])
+                                                    * (1 - 1e-9))) if rate_limit_rad_s and applied.size > 1 else 0.0),
             "simulated_s": float(time_s[-1] + time_s[1]) if time_s.size > 1 else 0.0}
 
 
 def _classify(metrics, status):
+    """grows (late rate above STEADY_RATE_PER_S), decays (the last envelope below half the
+    first), else bounded (neither: a steady or slowly changing amplitude)."""
     if status != "ok":
         return status
     rate = metrics["late_rate_per_s"]
@@ -156,19 +170,20 @@ def _classify(metrics, status):
         return "too short to tell"
     if rate > STEADY_RATE_PER_S:
         return "grows"
-    if rate < -STEADY_RATE_PER_S:
+    if metrics["final_envelope_deg"] < 0.5 * metrics["first_envelope_deg"]:
         return "decays"
-    return f"steady amplitude {metrics['final_envelope_deg']:.2f} deg"
+    return f"bounded, {metrics['final_envelope_deg']:.2f} deg"
 
 
 def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     """Run (or load) one case; returns its saved record (metrics, status, histories)."""
     path = os.path.join(CASES, key + ".npz")
     limit = math.radians(scenario.flap_angle_limit_deg) if scenario.flap_angle_limit_deg else 0.0
+    rate_limit = math.radians(scenario.flap_rate_limit_deg_s) if scenario.flap_rate_limit_deg_s else 0.0
     if os.path.exists(path) and not redo:
         with np.load(path) as data:
             record, time_s, state, applied = json.loads(str(data["record"])), data["time_s"], data["state"], data["applied"]
-        record.update(_case_metrics(time_s, state, applied, limit))   # the metrics as defined now
+        record.update(_case_metrics(time_s, state, applied, limit, rate_limit))   # the metrics as defined now
         record["verdict"] = _classify(record, record["status"])
         return record, time_s, state, applied
     controller = make_controller(controller_name, scenario)
@@ -187,7 +202,7 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     record = {"key": key, "flap": scenario.flap, "speed_ratio": scenario.speed_ratio, "controller": controller_name,
               "plant": plant_kind, "motion": motion, "mach": scenario.mach, "grid": scenario.aero_grid,
               "v_star": plant_speed(scenario), "status": status, "cpu_s": cpu,
-              **_case_metrics(time_s, state, applied, limit)}
+              **_case_metrics(time_s, state, applied, limit, rate_limit)}
     record["verdict"] = _classify(record, status)
     os.makedirs(CASES, exist_ok=True)
     np.savez(path, record=json.dumps(record), time_s=time_s, state=state, applied=applied)
@@ -238,23 +253,32 @@ def _large_amplitude(args, bar):
     """ALE at transonic Mach: open loop (limit cycle?) and the ROM-designed LQG, per flap.
 
     Returns the case records and ``{key: (time_s, alpha)}``."""
-    records, histories = [], {}
+    records, histories, cases = [], {}, []
     for flap in args.flaps:
         base = Scenario(aero="euler", mach=args.mach, aero_grid=args.grid, flap=flap, duration_s=args.duration,
                         pitch_rate_deg_s=LARGE_KICK_DEG_S).quiet()
         flutter = open_loop_flutter(base)
         for ratio in args.ratios:
             scenario = base.with_changes(speed_ratio=ratio)
-            for controller in ("none", "lqg"):
+            for controller in args.controllers:
                 if controller == "none" and flap not in args.open_loop_flaps:
                     continue
                 for kind in ("rom", "full"):
                     key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}_{args.duration:g}s"
-                    record, time_s, state, _ = _run_case(key, scenario, controller, kind, "ale", args.redo)
-                    record["flutter_speed"] = flutter.flutter_speed
-                    records.append(record)
-                    histories[key] = (time_s, state[:, 1])
-                    bar.update()
+                    cases.append((key, scenario, controller, kind))
+        if flap in args.open_loop_flaps:
+            for ratio in args.long_ratios:   # long open-loop runs: a limit cycle, or growth without bound?
+                scenario = base.with_changes(speed_ratio=ratio, duration_s=args.long_duration)
+                for kind in ("rom", "full"):
+                    cases.append((f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_none_{kind}_{args.long_duration:g}s",
+                                  scenario, "none", kind))
+        for key, scenario, controller, kind in cases:
+            record, time_s, state, _ = _run_case(key, scenario, controller, kind, "ale", args.redo)
+            record["flutter_speed"] = flutter.flutter_speed
+            records.append(record)
+            histories[key] = (time_s, state[:, 1])
+            bar.update()
+        cases.clear()
     return records, histories
 
 
@@ -263,18 +287,23 @@ def _large_tables(args, records):
              f"{LARGE_KICK_DEG_S:g} deg/s pitch-rate kick, {args.duration:g} s, quiet sensors; the full plant's source "
              "moves and deforms the grid with the motion (ALE), the ROM and the LQG are those of the transpiration "
              f"source on {args.grid} (the LQG designed at the plant speed, actuator limits +-15 deg, 300 deg/s). "
-             "Envelope: the peaks of |alpha| (every half period) after 0.05 s, first and last; late rate: their "
-             f"growth rate over the second half of the run (|rate| < {STEADY_RATE_PER_S:g} 1/s: steady amplitude, "
-             "on the full plant a limit cycle; the ROM plant is linear).", "",
-             "| flap | v* / v*_f | v* | controller | plant | first / final envelope [deg] | late rate [1/s] "
-             "| max flap [deg] | flap at its angle limit | verdict | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             f"Envelope: max |alpha| per window of {ENVELOPE_WINDOW_S:g} s (longer than the flutter period), "
+             f"the first after 0.05 s and the last; rate: ln(last / the one before) / {ENVELOPE_WINDOW_S:g} s "
+             f"Verdict: grows (rate > {STEADY_RATE_PER_S:g} 1/s), decays (last envelope below half the first), "
+             "else bounded; the ROM plant is linear (the actuator limits are its only nonlinearity). Largest: "
+             "max |alpha| over the run.", "",
+             "| flap | v* / v*_f | v* | controller | plant | run [s] | envelope first / last, largest [deg] | rate [1/s] "
+             "| max flap [deg] | steps at the angle / rate limit | verdict | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
         lines.append(f"| {r['flap']} | {r['speed_ratio']:g} | {r['v_star']:.4f} | {r['controller']} | {r['plant']} | "
-                     f"{r['first_envelope_deg']:.3f} / {r['final_envelope_deg']:.3f} | {r['late_rate_per_s']:+.2f} | "
-                     f"{r['max_flap_deg']:.2f} | {100 * r['saturated_fraction']:.0f} % | {r['verdict']} | {r['cpu_s']:.0f} |")
+                     f"{r['simulated_s']:.3g} | "
+                     f"{r['first_envelope_deg']:.3f} / {r['final_envelope_deg']:.3f}, {r['max_pitch_deg']:.3f} | "
+                     f"{r['late_rate_per_s']:+.2f} | "
+                     f"{r['max_flap_deg']:.2f} | {100 * r['saturated_fraction']:.0f} / {100 * r['rate_limited_fraction']:.0f} % | "
+                     f"{r['verdict']} | {r['cpu_s']:.0f} |")
     lines += ["", "### Where the ROM-designed LQG holds on the full plant", "",
-              "| flap | speed ratios run | LQG suppresses flutter on the full Euler plant (ALE) | on the ROM plant |",
+              "| flap | speed ratios run | LQG suppresses flutter (decays) on the full Euler plant (ALE) | on the ROM plant |",
               "| --- | --- | --- | --- |"]
     for flap in args.flaps:
         closed = {(r["plant"], r["speed_ratio"]): r for r in records if r["flap"] == flap and r["controller"] == "lqg"}
@@ -306,7 +335,8 @@ def _plot_large(args, records, histories, path):
     for flap in args.flaps:
         for controller, axis in (("none", axes[0]), ("lqg", axes[1])):
             for plant, style in (("full", "o-"), ("rom", "s--")):
-                rows = [r for r in records if r["flap"] == flap and r["controller"] == controller and r["plant"] == plant]
+                rows = [r for r in records if r["flap"] == flap and r["controller"] == controller and r["plant"] == plant
+                        and r["key"].endswith(f"_{args.duration:g}s")]
                 if rows:
                     axis.semilogy([r["speed_ratio"] for r in rows], [r["final_envelope_deg"] for r in rows], style,
                                   label=f"{flap}, {plant} plant")
@@ -314,7 +344,7 @@ def _plot_large(args, records, histories, path):
     axes[1].set_title("LQG designed on the ROM, actuator limits on")
     for axis in axes[:2]:
         axis.set_xlabel("v* / v*_f")
-        axis.set_ylabel("last peak of |alpha| [deg]")
+        axis.set_ylabel(f"max |alpha| over the last {ENVELOPE_WINDOW_S:g} s [deg]")
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
     fig.tight_layout()
@@ -333,11 +363,16 @@ def euler_section(argv):
     parser.add_argument("--ratios", type=float, nargs="+", default=[1.1, 1.5, 2.0])
     parser.add_argument("--flaps", nargs="+", default=["plain", "morph4"])
     parser.add_argument("--open-loop-flaps", nargs="+", default=["plain"])
+    parser.add_argument("--controllers", nargs="+", default=["none", "lqg"], choices=["none", "lqg"])
+    parser.add_argument("--long-ratios", type=float, nargs="*", default=[1.2],
+                        help="open-loop runs of --long-duration for the open-loop flaps")
+    parser.add_argument("--long-duration", type=float, default=2.0)
     parser.add_argument("--duration", type=float, default=0.5)
     parser.add_argument("--skip-small", action="store_true")
     parser.add_argument("--redo", action="store_true", help="recompute the cases already saved")
     args = parser.parse_args(argv)
-    n_large = sum(len(args.ratios) * (2 if flap in args.open_loop_flaps else 1) * 2 for flap in args.flaps)
+    n_large = sum(len(args.ratios) * 2 * sum(c == "lqg" or flap in args.open_loop_flaps for c in args.controllers)
+                  + (2 * len(args.long_ratios) if flap in args.open_loop_flaps else 0) for flap in args.flaps)
     n_small = 0 if args.skip_small else 4 * len(args.small_ratios)
     lines = ["# Full-order plant: the ROM-designed loop on the Euler solver itself", "",
              "Generated by `nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler "
