@@ -126,14 +126,14 @@ def _rate(result):
     return np.polyfit(t[peaks], np.log(pitch[peaks]), 1)[0]
 
 
-@pytest.mark.parametrize("speed_ratio", [0.9, 1.1])
+@pytest.mark.parametrize("speed_ratio", [0.9, 1.05])
 def test_full_euler_plant_agrees_with_its_rom_plant_open_loop(speed_ratio):
     """0.4 s after the 5 deg/s pitch-rate kick, open loop, below and above v*_f of the G0 ROM:
     the growth rates differ by less than the ROM's largest held-out NRMSE times omega_f (a
     relative load error e moves the roots by about e |lambda|), and the pitch histories by less
     than that rate gap would give over the record (yardstick x duration x peak). Measured:
-    rate gaps 0.30 / 0.015 1/s against 0.42; pitch differences 0.9 / 5.3 % of the peak
-    against 17 %."""
+    rate gaps 0.30 / 0.11 1/s (0.9 / 1.05 v*_f) against 0.42; pitch differences 0.9 / 6.8 % of
+    the peak against 17 %."""
     base = EULER_G0.with_changes(speed_ratio=speed_ratio, duration_s=0.4)
     model, flutter = scenario_model(base), open_loop_flutter(base)
     yardstick = float(np.max(model.rom.validation_nrmse)) * flutter.frequency_ratio * model.params.omega_alpha
