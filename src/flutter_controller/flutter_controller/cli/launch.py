@@ -13,6 +13,7 @@ import sys
 import time
 
 from flutter_sim.cli.analyze import add_aero_argument, add_plant_argument
+from flutter_sim.ros.live_view import DEFAULT_LIVE_PORT
 
 
 def add_arguments(parser):
@@ -40,6 +41,9 @@ def add_arguments(parser):
     parser.add_argument("--graph", type=int, metavar="DOMAIN",
                         help="run on the graph a 'launch --serve' keeps up on this ROS domain (no process "
                         "start-up; the served graph's mode)")
+    parser.add_argument("--live", type=int, nargs="?", const=DEFAULT_LIVE_PORT, metavar="PORT",
+                        help="serve the run as it happens on ws://127.0.0.1:PORT (Foxglove WebSocket "
+                        f"protocol, for Foxglove or Lichtblick; PORT default {DEFAULT_LIVE_PORT})")
     parser.add_argument("--serve", action="store_true",
                         help="start the graph and keep it up for your own node: the plant waits for its "
                         "simulation services (step, reset, state; docs/topic-contract.md) instead of playing; "
@@ -118,10 +122,27 @@ def run_on_graph(args, scenario, plant, controller, recorder, command, bag):
     return 0
 
 
+def with_live_view(args, recorder):
+    """``--live PORT``: the recorder's parameters with ``live_port``; the URL is printed once."""
+    from flutter_sim.errors import InputError
+    from flutter_sim.ros.live_view import check_live_port, live_url
+
+    if args.live is None:
+        return recorder
+    if args.graph is not None:
+        raise InputError("--live serves from the recorder this launch starts; a served graph's recorder "
+                         "(--graph) serves only if its 'launch --serve' had --live")
+    check_live_port(args.live)
+    print(f"launch: live view on {live_url(args.live)} (Foxglove or Lichtblick: Open connection > "
+          f"Foxglove WebSocket > {live_url(args.live)})", file=sys.stderr, flush=True)
+    return dict(recorder, live_port=args.live)
+
+
 def run(args):
     from ..launcher import Interrupted, run_scenario
 
     scenario, plant, controller, recorder, command = resolve_run(args)
+    recorder = with_live_view(args, recorder)
     if args.serve:
         if command or args.bag:
             from flutter_sim.errors import InputError

@@ -37,7 +37,8 @@ scenario parameters stored in the bag), ``ready_file`` (created once every recor
 a matched publisher, so a plant can wait for it before step 0), ``chunk_bytes``,
 ``flush_period_s`` (a chunk is closed at least this often, so a kill loses little even on slow
 topics), ``take_period_s`` (how often the received messages are taken and written),
-``end_grace_s``.
+``end_grace_s``, ``live_port`` (0: off; else every message written to the bag is also served
+on ``ws://127.0.0.1:PORT`` over the Foxglove WebSocket protocol, :mod:`flutter_sim.ros.live_view`).
 
 Run: ``python -m flutter_sim.ros.recorder_node --ros-args -p bag:=bags/run``.
 """
@@ -58,7 +59,8 @@ PLANT_NODE_NAME = "flutter_plant"
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 #: Longest wait for the graph to name the node of a new event writer [s].
 NODE_NAME_WAIT_S = 2.0
-RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0}
+RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0,
+                     "live_port": 0}
 # Expected count per topic after the end event, from the event's key=value detail.
 END_DETAIL_KEYS = {
     topics.MEASUREMENT.name: "measurements",
@@ -82,6 +84,12 @@ class RecorderNode(Node):
         take_period_s = self.declare_parameter("take_period_s", RECORDER_DEFAULTS["take_period_s"]).value
         self.end_grace_s = self.declare_parameter("end_grace_s", RECORDER_DEFAULTS["end_grace_s"]).value
         self.ready_file = self.declare_parameter("ready_file", "").value
+        live_port = self.declare_parameter("live_port", RECORDER_DEFAULTS["live_port"]).value
+        self.live = None
+        if live_port:
+            from flutter_sim.ros.live_view import LiveView
+
+            self.live = LiveView(live_port, topics.RECORDED)
         self.event_class = topics.EVENTS.message_class()
         self.expected = None
         self.end_deadline_ns = None
@@ -190,6 +198,8 @@ class RecorderNode(Node):
         if not self.bag.has_topic(topic.name):
             self.bag.add_topic(topic.name, topic.type_name, self._offered_qos(topic))
         self.bag.write(topic.name, data, received_ns, sent_ns)
+        if self.live is not None:
+            self.live.forward(topic.name, data, received_ns)
 
     def _offered_qos(self, topic):
         # What rosbag2 records: the QoS of the publishers as the graph reports them.
@@ -302,6 +312,8 @@ class RecorderNode(Node):
             self.close_bag()
         except ShutdownRequested:
             pass  # the one line is out; the node is going anyway
+        if self.live is not None:
+            self.live.close()
         super().destroy_node()
 
     def _take_all_quietly(self):
