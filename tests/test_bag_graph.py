@@ -96,8 +96,8 @@ def test_metrics_match_the_independent_reader(recorded):
     assert metrics["max_flap_command_deg"] == pytest.approx(np.degrees(max(abs(u) for _, u, _ in commands)), rel=1e-12)
     published = {d.step: m.publish_time for m, d in by_topic["/flutter/measurement"]}
     latency_us = np.array([log - published[step] for step, _, log in commands if step in published]) * 1e-3
-    assert metrics["latency_p50_us"] == pytest.approx(np.percentile(latency_us, 50))
-    assert metrics["latency_p99_us"] == pytest.approx(np.percentile(latency_us, 99))
+    assert metrics["command_delay_p50_us"] == pytest.approx(np.percentile(latency_us, 50))
+    assert metrics["command_delay_p99_us"] == pytest.approx(np.percentile(latency_us, 99))
     assert metrics["missed_steps"]["total"] == summary["missed_steps"]
 
 

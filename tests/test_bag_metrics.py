@@ -43,11 +43,30 @@ def decaying(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def diverging(tmp_path_factory):
+    # Peak 5.2 deg at the end: inside the linear range (|alpha| <= 10 deg) throughout.
     history = decaying_history(n_steps=1500, dt_s=DT_S, omega_rad_s=OMEGA, decay_per_s=-3.0,
-                               amplitude_rad=AMPLITUDE, with_state=False)
+                               amplitude_rad=AMPLITUDE / 20, with_state=False)
     path = str(tmp_path_factory.mktemp("diverging") / "open")
     write_rosbag2_like(path, history)
     return history, path
+
+
+def test_run_leaving_the_linear_range_is_measured_up_to_there(tmp_path, capsys):
+    # |alpha| = A e^{3 t} |sin(omega t)| passes 10 deg within the period after its envelope does.
+    history = decaying_history(n_steps=1500, dt_s=DT_S, omega_rad_s=OMEGA, decay_per_s=-3.0,
+                               amplitude_rad=AMPLITUDE, with_state=False)
+    write_rosbag2_like(str(tmp_path / "open"), history)
+    metrics = bag_metrics(str(tmp_path / "open"))
+    t_envelope = np.log(np.radians(10.0) / AMPLITUDE) / 3.0
+    period = 2 * np.pi / OMEGA
+    assert t_envelope <= metrics["linear_range_end_s"] <= t_envelope + period
+    # The numbers are those of the part inside: the peak is just under 10 deg, not the record's 103.
+    assert 10.0 * np.exp(-3.0 * period) < metrics["peak_pitch_deg"] <= 10.0
+    assert np.degrees(np.abs(history.pitch).max()) > 100.0
+    assert metrics["growth_rate_per_s"] == pytest.approx(3.0, rel=2e-2) and metrics["diverging"] is True
+    assert main(["bag", "metrics", str(tmp_path / "open")]) == 0
+    assert f"{metrics['linear_range_end_s']:.4f}" in next(
+        line for line in capsys.readouterr().out.splitlines() if line.startswith("left |alpha| <= 10 deg"))
 
 
 @pytest.mark.parametrize("writer", [1, 2])
@@ -69,8 +88,8 @@ def test_decaying_run(decaying, writer, fast):
     assert metrics["missed_steps"] == {"measurement_gaps": 3, "unanswered": 2, "events": 2, "total": 6}
     assert metrics["commands"] == history.command_steps.size
     latency_us = np.sort(history.latency_ns) * 1e-3  # every command answers a recorded measurement
-    assert metrics["latency_p50_us"] == pytest.approx(np.median(latency_us))
-    assert metrics["latency_p99_us"] == pytest.approx(np.percentile(latency_us, 99))
+    assert metrics["command_delay_p50_us"] == pytest.approx(np.median(latency_us))
+    assert metrics["command_delay_p99_us"] == pytest.approx(np.percentile(latency_us, 99))
     assert metrics["scenario"] == history.scenario
 
 
@@ -85,7 +104,7 @@ def test_diverging_run_from_measurements(diverging):
     assert metrics["peak_pitch_deg"] == pytest.approx(np.degrees(np.max(np.abs(history.pitch))))
     # Largest |alpha| of the continuous signal: within the last period before the end.
     fine = np.linspace(t[-1] - 2 * np.pi / OMEGA, t[-1], 100001)
-    continuous_peak = np.max(np.abs(AMPLITUDE * np.exp(3.0 * fine) * np.sin(OMEGA * fine)))
+    continuous_peak = np.max(np.abs(AMPLITUDE / 20 * np.exp(3.0 * fine) * np.sin(OMEGA * fine)))
     assert metrics["peak_pitch_deg"] == pytest.approx(np.degrees(continuous_peak), rel=1e-3)
     assert metrics["missed_steps"]["total"] == 0
 
@@ -115,7 +134,7 @@ def test_bag_without_flap_commands_says_so_and_reports_the_rest(unanswered, tmp_
     assert metrics["commands"] == 0 and metrics["max_flap_command_deg"] == 0.0
     assert metrics["missed_steps"]["unanswered"] == 400  # every measurement went unanswered
     assert metrics["peak_pitch_deg"] == pytest.approx(np.degrees(np.max(np.abs(history.pitch))))
-    assert metrics["latency_p50_us"] is None
+    assert metrics["command_delay_p50_us"] is None
     assert "no /flutter/flap_command messages" in metrics["warning"]
     for argv in (["metrics", path], ["plot", path, "-o", str(tmp_path / "silent.png")],
                  ["compare", path, answered]):

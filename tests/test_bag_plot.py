@@ -65,6 +65,20 @@ def test_plot_side_by_side_gives_each_run_its_own_column(open_and_closed, tmp_pa
     np.testing.assert_allclose(drawn["lines"][7][0], np.degrees(closed.flap_command))
 
 
+def test_plot_of_a_run_leaving_the_linear_range_ends_there_and_marks_it(tmp_path, drawn):
+    # 0.02 rad e^{4 t} sin(60 t): |alpha| passes 10 deg near t = 0.54 s of the 1 s record.
+    history = decaying_history(n_steps=1000, decay_per_s=-4.0)
+    write_rosbag2_like(str(tmp_path / "open"), history)
+    run = read_loop(str(tmp_path / "open"))
+    bag_plot.plot_histories([run], str(tmp_path / "open.png"))
+    pitch_deg = np.degrees(history.pitch)
+    first_outside = np.flatnonzero(np.abs(pitch_deg) > 10.0)[0]
+    assert 0.4 < history.steps[first_outside] * 1e-3 < 0.6
+    history_line, marker = drawn["lines"][1]
+    np.testing.assert_allclose(history_line, pitch_deg[:first_outside + 1])
+    assert np.all(np.isin(marker, [0.0, 1.0]))  # axvline: axes-fraction y from 0 to 1
+
+
 def test_plot_rejects_non_png(open_and_closed, tmp_path):
     with pytest.raises(InputError, match="png"):
         bag_plot.plot_histories([read_loop(open_and_closed[0])], str(tmp_path / "x.pdf"))

@@ -15,6 +15,12 @@ Definitions
 - Growth rate [1/s]: least-squares slope of log |pitch| at its local maxima (an exponential
   envelope e^{sigma t}; positive when diverging). Only maxima from the largest one on are used
   when there are at least three, so an initial rise does not bias a decay rate.
+- Linear range: the plant is linear (linear structure, ROMs identified from small-amplitude
+  motion, attached flow, no stall), so a response is physical only while it stays small. We
+  take |alpha| <= `LINEAR_PITCH_LIMIT_DEG` = 10 deg as the range (our choice, below the
+  NACA 0012's static stall near 16 deg at Re = 6e6, Abbott & von Doenhoff 1959); a diverging
+  open-loop run leaves it within a second. `linear_range_end` finds the first sample outside;
+  the bag tools compute their numbers and draw their plots up to it and say where it was.
 """
 from dataclasses import asdict, dataclass
 from typing import Optional
@@ -28,6 +34,8 @@ SETTLING_FRACTION = 0.05
 PSD_SEGMENT_S = 2.0
 # Settled means inside the band at least over this final fraction of the record.
 SETTLED_TAIL_FRACTION = 0.1
+#: |alpha| [deg] beyond which the linear model is outside its range (module docstring).
+LINEAR_PITCH_LIMIT_DEG = 10.0
 
 
 @dataclass(frozen=True)
@@ -95,6 +103,24 @@ def settling_time(time_s, signal, fraction=SETTLING_FRACTION):
     if settled_at > time_s[-1] - SETTLED_TAIL_FRACTION * (time_s[-1] - time_s[0]):
         return None
     return float(settled_at - time_s[0])
+
+
+def linear_range_end(pitch, limit_deg=LINEAR_PITCH_LIMIT_DEG):
+    """Index of the first sample with |alpha| > `limit_deg` (module docstring, "Linear range").
+
+    Parameters
+    ----------
+    pitch : (n,) array
+        alpha [rad].
+    limit_deg : float
+
+    Returns
+    -------
+    int or None
+        None when the whole record is inside the range.
+    """
+    beyond = np.nonzero(np.abs(np.asarray(pitch, dtype=float)) > np.radians(limit_deg))[0]
+    return int(beyond[0]) if beyond.size else None
 
 
 def growth_rate(time_s, signal):

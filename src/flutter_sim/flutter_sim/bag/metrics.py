@@ -1,9 +1,15 @@
-"""``bag metrics``: response metrics of a recorded run, missed steps, command latency."""
+"""``bag metrics``: response metrics of a recorded run, missed steps, command delay.
+
+The command delay is the bag's own: a command's log time (its receive time at the recorder)
+minus the publish time of the measurement it answers. It is not ``flutter launch``'s
+``latency_us``, which the plant measures itself (measurement sent -> the answering command
+received by the plant, on its monotonic clock); the two differ by where the command is received.
+"""
 from typing import Callable, Optional
 
 import numpy as np
 
-from flutter_sim.metrics import response_metrics
+from flutter_sim.metrics import linear_range_end, response_metrics
 from flutter_sim.bag.loop import LoopSeries, missed_steps, read_loop
 
 LATENCY_PERCENTILES = (50, 99)
@@ -12,6 +18,10 @@ LATENCY_PERCENTILES = (50, 99)
 def series_metrics(series: LoopSeries) -> dict:
     """Metrics of one run's time histories.
 
+    The response numbers are those of the part inside the linear model's range
+    (|alpha| <= 10 deg, `flutter_sim.metrics.linear_range_end`); ``linear_range_end_s`` says
+    where a run left it (None: never).
+
     Returns
     -------
     dict
@@ -19,19 +29,23 @@ def series_metrics(series: LoopSeries) -> dict:
         the fields of :class:`flutter_sim.metrics.ResponseMetrics` (max |beta|, |beta_c| and
         peak |alpha| in deg, peak |h/b|, 5 % settling time in s or None, growth rate of the
         pitch peaks in 1/s, diverging, RMS of h/b, alpha, beta, beta_c), ``missed_steps`` (see
-        :func:`flutter_sim.bag.loop.missed_steps`), ``commands``, ``latency_p50_us``,
-        ``latency_p99_us`` (None without matched command/measurement pairs), ``scenario``,
+        :func:`flutter_sim.bag.loop.missed_steps`), ``commands``, ``command_delay_p50_us``,
+        ``command_delay_p99_us`` (module docstring; None without matched command/measurement pairs), ``scenario``,
         ``warning``.
     """
-    response = response_metrics(series.time_s, series.plunge, series.pitch, series.flap, series.flap_command)
+    end = linear_range_end(series.pitch)
+    inside = slice(0, series.step.size if end is None else max(end, 2))
+    response = response_metrics(series.time_s[inside], series.plunge[inside], series.pitch[inside],
+                                series.flap[inside], series.flap_command[inside])
     out = {"bag": series.name, "source": series.source, "samples": int(series.step.size),
            "duration_s": float(series.time_s[-1] - series.time_s[0])}
     out.update(response.as_dict())
+    out["linear_range_end_s"] = None if end is None else float(series.time_s[end] - series.time_s[0])
     out["missed_steps"] = missed_steps(series)
     out["commands"] = int(series.command_steps.size)
     for percentile in LATENCY_PERCENTILES:
-        out[f"latency_p{percentile}_us"] = (float(np.percentile(series.latency_ns, percentile)) * 1e-3
-                                            if series.latency_ns.size else None)
+        out[f"command_delay_p{percentile}_us"] = (float(np.percentile(series.latency_ns, percentile)) * 1e-3
+                                                  if series.latency_ns.size else None)
     out["scenario"] = series.scenario
     out["warning"] = series.warning
     return out
@@ -54,6 +68,7 @@ METRIC_ROWS = (
     ("settling time 5 % [s]", "settling_time_s", ".4f"),
     ("growth rate [1/s]", "growth_rate_per_s", ".4f"),
     ("diverging", "diverging", ""),
+    ("left |alpha| <= 10 deg at [s]", "linear_range_end_s", ".4f"),
     ("rms h/b", "rms_plunge", ".3e"),
     ("rms alpha [deg]", "rms_pitch_deg", ".4f"),
     ("rms beta [deg]", "rms_flap_deg", ".4f"),
@@ -62,8 +77,8 @@ METRIC_ROWS = (
     ("  measurement gaps", ("missed_steps", "measurement_gaps"), "d"),
     ("  unanswered", ("missed_steps", "unanswered"), "d"),
     ("  missed_step events", ("missed_steps", "events"), "d"),
-    ("latency p50 [us]", "latency_p50_us", ".1f"),
-    ("latency p99 [us]", "latency_p99_us", ".1f"),
+    ("command delay p50 [us]", "command_delay_p50_us", ".1f"),
+    ("command delay p99 [us]", "command_delay_p99_us", ".1f"),
     ("samples", "samples", "d"),
     ("duration [s]", "duration_s", ".4f"),
     ("source", "source", ""),

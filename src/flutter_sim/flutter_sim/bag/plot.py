@@ -10,6 +10,7 @@ import numpy as np  # noqa: E402
 
 from flutter_sim.errors import InputError  # noqa: E402
 from flutter_sim.bag.loop import LoopSeries  # noqa: E402
+from flutter_sim.metrics import LINEAR_PITCH_LIMIT_DEG, linear_range_end  # noqa: E402
 
 # (label, attribute, scale): h/b as is, angles in degrees, as in the paper's figures.
 PANELS = (
@@ -29,9 +30,19 @@ def check_plot_path(path: str):
         raise InputError(f"{path}: is a directory, not a file")
 
 
+def plotted_samples(run: LoopSeries) -> int:
+    """How many samples of a run the history plots draw: up to and including the first one
+    outside the linear model's range (`flutter_sim.metrics.linear_range_end`), else all."""
+    end = linear_range_end(run.pitch)
+    return run.step.size if end is None else end + 1
+
+
 def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Sequence[str]] = None,
                    title: Optional[str] = None, side_by_side: bool = False) -> str:
     """Write stacked time histories of one or more runs to a PNG.
+
+    A run that leaves the linear model's range (|alpha| > 10 deg) is drawn up to there
+    (`plotted_samples`), with a vertical line and a note at that time.
 
     Parameters
     ----------
@@ -58,8 +69,17 @@ def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Seq
     for index, (run, label) in enumerate(zip(series, labels)):
         column = axes[:, index if side_by_side else 0]
         style = "-" if side_by_side else LINE_STYLES[index % len(LINE_STYLES)]
+        shown = plotted_samples(run)
         for axis, (_, attribute, scale) in zip(column, PANELS):
-            axis.plot(run.time_s, getattr(run, attribute) * scale, style, linewidth=1.0, label=label)
+            line, = axis.plot(run.time_s[:shown], getattr(run, attribute)[:shown] * scale, style, linewidth=1.0,
+                              label=label)
+            if shown < run.step.size:
+                axis.axvline(run.time_s[shown - 1], color=line.get_color(), linewidth=0.8, linestyle=":")
+        if shown < run.step.size:
+            column[0].set_xlim(run.time_s[0], run.time_s[-1])  # the run's whole time, the note in the rest
+            column[1].annotate(f"|alpha| > {LINEAR_PITCH_LIMIT_DEG:g} deg at t = {run.time_s[shown - 1]:.3f} s:\n"
+                               "linear model out of range, not drawn on", xy=(run.time_s[shown - 1], 0.0),
+                               xytext=(4, 0), textcoords="offset points", fontsize="small", va="center")
         if side_by_side:
             column[0].set_title(label)
     for axis, (ylabel, _, _) in zip(axes[:, 0], PANELS):

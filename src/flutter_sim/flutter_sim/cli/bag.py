@@ -38,7 +38,8 @@ def add_arguments(parser):
     _bag_arguments(info)
     info.add_argument("--json", action="store_true", help="machine-readable output")
     metrics = sub.add_parser("metrics", help="max |beta|, |beta_c|, settling time or growth rate, peaks, "
-                                             "missed steps, command latency p50/p99")
+                                             "missed steps, command delay p50/p99 (command received "
+                                             "by the recorder minus its measurement's publish time)")
     _bag_arguments(metrics)
     metrics.add_argument("--json", action="store_true", help="machine-readable output")
     metrics.add_argument("--psd", metavar="PNG", help="also write the PSDs of h/b, alpha, beta, beta_c to this .png")
