@@ -46,7 +46,8 @@ def test_table_2_from_one_command(rom_all, capsys):
     plain = rows[0]
     assert plain["flutter_speed_reduced"] == pytest.approx(pk["flutter_speed_reduced"], rel=0.01)
     assert plain["flutter_frequency_ratio"] == pytest.approx(pk["flutter_frequency_ratio"], rel=0.01)
-    assert (out / "root_locus_rom_mach0.png").stat().st_size > 10_000
+    assert [path.name for path in out.iterdir()] == ["root_locus_rom_all_mach0_vortex.png"]
+    assert (out / "root_locus_rom_all_mach0_vortex.png").stat().st_size > 10_000
 
 
 def test_readable_table(capsys):

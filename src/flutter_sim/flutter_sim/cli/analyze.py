@@ -34,7 +34,8 @@ def add_arguments(parser):
                              "Theodorsen loads (plain flap, Mach 0)")
     parser.add_argument("--v-max", default="2.0", metavar="V", help="largest v* scanned (default 2)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    parser.add_argument("--plot", metavar="DIR", help="write the root-locus figure (PNG) into DIR")
+    parser.add_argument("--plot", metavar="DIR", help="write the root-locus figure (PNG) into DIR, named by "
+                        "method, flap(s), Mach and source: root_locus_rom_plain_mach0_vortex.png")
 
 
 def run(args):
@@ -58,7 +59,8 @@ def run(args):
             os.makedirs(args.plot, exist_ok=True)
         except OSError as exc:
             raise InputError(f"--plot {args.plot}: cannot create directory ({exc.strerror})") from None
-        figure = os.path.join(args.plot, f"root_locus_{args.method}_mach{mach:g}.png")
+        # Every input that changes the figure is in its name: runs into one DIR do not overwrite each other.
+        figure = os.path.join(args.plot, f"root_locus_{args.method}_{args.flap}_mach{mach:g}_{args.aero}.png")
         plot_root_locus(loci, figure, titles=[f"{k}, Mach {mach:g} ({args.method}, {args.aero})" for k in flap_kinds],
                         flutter_results=results)
     if args.json:
