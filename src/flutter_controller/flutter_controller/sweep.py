@@ -49,8 +49,8 @@ CASE_DEFAULTS = {
     "mach": 0.0,
     "aero": "vortex",
     "controller": "lqg",
-    "design_speed_ratio": 1.05,
-    "perturbation_speed_ratio": 1.1,
+    "design_speed_ratio": 1.05,         # lqg.DEFAULT_DESIGN_SPEED_RATIO, as `flutter design`
+    "perturbation_speed_ratio": 1.05,   # flutter_sim.scenario.DEFAULT_SPEED_RATIO, as `flutter design`
     "pitch_rate_deg_s": 5.0,
     "duration_s": 1.0,
     "process_noise": 0.0,

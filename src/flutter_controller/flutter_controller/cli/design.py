@@ -30,12 +30,13 @@ from flutter_sim.scenario import DEFAULT_SPEED_RATIO, Scenario
 from .. import closed_loop, designs, lqg
 from ..study import design_flap
 
-def add_scenario_source_arguments(parser):
-    """--preset / --params / --mach / --aero, shared by design, simulate and report."""
+def add_scenario_source_arguments(parser, mach=0.0):
+    """--preset / --params / --mach (default `mach`, said in the help) / --aero, shared by design,
+    simulate and report."""
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--preset", help="structural preset (default karpel1981)")
     source.add_argument("--params", metavar="FILE", help="structural parameter YAML file")
-    parser.add_argument("--mach", type=float, default=0.0, help="Mach number (default 0)")
+    parser.add_argument("--mach", type=float, default=mach, help=f"Mach number (default {mach:g})")
     add_aero_argument(parser)
 
 

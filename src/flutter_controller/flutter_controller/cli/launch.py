@@ -2,9 +2,11 @@
 
 The three nodes run as separate processes on an isolated DDS domain; the plant starts once the
 others have matched its topics, runs the scenario and ends it; the bag is finalized; every
-child is stopped (also on Ctrl-C / SIGTERM). Prints the bag directory, or with ``--json`` an
-object with ``bag``, ``steps``, ``missed_steps``, ``rejected_commands``, ``wall_s``,
-``steps_per_s``, ``latency_us`` and the scenario.
+child is stopped (also on Ctrl-C / SIGTERM). Prints one line: the bag directory, the steps, the
+missed steps and the response read back from the bag (``settles 0.25 s``, ``grows 4.5 /s``, as in
+``flutter scenarios``); or with ``--json`` an object with ``bag``, ``steps``, ``missed_steps``, ``rejected_commands``, ``wall_s``,
+``steps_per_s``, ``latency_us`` (the plant's own: measurement sent -> the answering command
+received by the plant; ``bag metrics``' command delay is received by the recorder) and the scenario.
 """
 import json
 import os
@@ -17,6 +19,10 @@ from flutter_sim.ros.live_view import DEFAULT_LIVE_PORT
 
 
 def add_arguments(parser):
+    # The defaults said here are flutter_sim.scenario.Scenario's (not imported for --help;
+    # tests/test_cli_help.py holds them to it).
+    parser.epilog = ("Defaults are the scenario's; a --config file's values replace them, and the options "
+                     "given here replace the file's.")
     parser.add_argument("--config", help="YAML parameter file in the ros__parameters layout "
                         "(keys /** or flutter_plant / flutter_controller / flutter_recorder)")
     parser.add_argument("--flap", help="flap kind: plain, morph2, morph3, morph4 (default plain)")
@@ -25,14 +31,19 @@ def add_arguments(parser):
     parser.add_argument("--mach", type=float, help="Mach number (default 0; inside the --aero source's range)")
     parser.add_argument("--controller", help="lqg (default), none, velocity, package.module:Class, "
                         "or an entry point")
+    parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="one keyword option of the controller class, repeatable (VALUE read as YAML: "
+                        "10, 0.5, paper, [pitch, flap]); over the --config file's controller_options_json "
+                        "(example: config/launch_lqg.yaml)")
     parser.add_argument("--external-controller", metavar="COMMAND",
                         help="command line of a controller process that replaces the controller node "
                         "(it must honour the topic contract, docs/topic-contract.md)")
-    parser.add_argument("--speed-ratio", type=float, help="speed as a ratio to the open-loop flutter speed")
+    parser.add_argument("--speed-ratio", type=float, help="speed as a ratio to the open-loop flutter speed "
+                        "(default 1.05)")
     parser.add_argument("--speed", type=float, help="speed as v* (instead of --speed-ratio)")
-    parser.add_argument("--duration", type=float, help="scenario duration [s]")
+    parser.add_argument("--duration", type=float, help="scenario duration [s] (default 1)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="lockstep (default) or realtime")
-    parser.add_argument("--seed", type=int, help="noise seed")
+    parser.add_argument("--seed", type=int, help="noise seed (default 0)")
     parser.add_argument("--quiet-plant", action="store_true", help="perfect sensors, no turbulence (Scenario.quiet)")
     parser.add_argument("--step-timeout", type=float,
                         help="lock-step wait for each command before the step counts as missed [s] (default 1)")
@@ -74,6 +85,8 @@ def resolve_run(args):
             section.pop("speed_ratio", None)
     scenario, plant, controller, recorder = graph_parameters(config, overrides, source=args.config or "launch")
     scenario = scenario.quiet() if args.quiet_plant else scenario
+    if args.controller_option:
+        controller = with_controller_options(controller, args.controller_option)
     command = None
     if args.external_controller is not None:
         from flutter_sim.errors import InputError
@@ -86,6 +99,25 @@ def resolve_run(args):
             raise InputError("--external-controller: empty command (leave the option out to run the "
                              "controller node)")
     return scenario, plant, controller, recorder, command
+
+
+def with_controller_options(controller, items):
+    """The controller node's parameters with ``--controller-option KEY=VALUE`` items merged into
+    its ``controller_options_json`` (an item wins over the config file's key)."""
+    import yaml
+
+    from flutter_sim.errors import InputError, parse_json_object
+
+    options = parse_json_object(controller.get("controller_options_json", "{}"), "controller_options_json")
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals or not key.strip().isidentifier():
+            raise InputError(f"--controller-option {item!r}: expected KEY=VALUE with KEY a keyword name")
+        try:
+            options[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise InputError(f"--controller-option {item!r}: VALUE is not YAML ({str(exc).splitlines()[0]})") from None
+    return dict(controller, controller_options_json=json.dumps(options))
 
 
 def serve(scenario, plant, controller, recorder):
@@ -118,8 +150,22 @@ def run_on_graph(args, scenario, plant, controller, recorder, command, bag):
     except Interrupted as exc:
         print(f"flutter launch: {exc}", file=sys.stderr)
         return 128 + exc.signum
-    print(json.dumps(result, indent=1) if args.json else result["bag"])
+    print_result(args, result)
     return 0
+
+
+def summary_line(result):
+    """``BAG: 1000 steps, 0 missed, response settles 0.256 s`` (the response from the bag)."""
+    from flutter_sim.bag.metrics import bag_metrics
+
+    from .scenarios import response_cell
+
+    return (f"{result['bag']}: {result['steps']} steps, {result['missed_steps']} missed, "
+            f"response {response_cell(bag_metrics(result['bag']))}")
+
+
+def print_result(args, result):
+    print(json.dumps(result, indent=1) if args.json else summary_line(result))
 
 
 def with_live_view(args, recorder):
@@ -165,8 +211,5 @@ def run(args):
     except Interrupted as exc:
         print(f"flutter launch: {exc}; children stopped, bag finalized", file=sys.stderr)
         return 128 + exc.signum
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(result["bag"])
+    print_result(args, result)
     return 0

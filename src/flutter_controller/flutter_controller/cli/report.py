@@ -33,9 +33,8 @@ PAPER = {
 
 
 def add_arguments(parser):
-    add_scenario_source_arguments(parser)
     # The paper's closed-loop results (Fig. 14-16) are at Mach 0.5.
-    parser.set_defaults(mach=0.5)
+    add_scenario_source_arguments(parser, mach=0.5)
     parser.add_argument("--output", "-o", default="report", metavar="DIR",
                         help="report directory (default ./report)")
     add_design_arguments(parser)

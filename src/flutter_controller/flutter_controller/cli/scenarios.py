@@ -1,11 +1,13 @@
 """``flutter scenarios``: the pitch-rate perturbation matrix on the ROS 2 graph.
 
 Every flap kind, open loop (``none``) and closed loop (``lqg``), above each flap's own
-open-loop flutter speed (``--speed-ratio``, default 1.1): one lock-step run and one bag each,
+open-loop flutter speed (``--speed-ratio``, default 1.05 as for launch, simulate and design): one lock-step run and one bag each,
 all on one graph started once (:class:`flutter_controller.launcher.GraphSession`: each run is
 loaded into the running nodes through their ``LoadWorld`` services). The table is computed from the bags (read back with `flutter_sim.bag`): max |beta| and
 |beta_c|, the 5 % settling time of a decaying response or the growth rate of a diverging one,
-and the missed steps. One PNG per flap kind overlays its open- and closed-loop histories.
+and the missed steps, all over the part of the run inside the linear model's range (|alpha| <= 10
+deg; column ``linear to``: where a run left it, `flutter_sim.metrics.linear_range_end`). One PNG
+per flap kind shows its open- and closed-loop histories, each drawn up to that point.
 """
 import json
 import os
@@ -22,8 +24,9 @@ def add_arguments(parser):
     parser.add_argument("--flaps", default="all", help="all (default) or one flap kind")
     add_aero_argument(parser, default=None)
     add_plant_argument(parser)
-    parser.add_argument("--speed-ratio", type=float, default=1.1,
-                        help="speed over each flap's open-loop flutter speed (default 1.1)")
+    # flutter_sim.scenario.DEFAULT_SPEED_RATIO (not imported for --help; tests/test_cli_help.py).
+    parser.add_argument("--speed-ratio", type=float, default=1.05,
+                        help="speed over each flap's open-loop flutter speed (default 1.05, as launch)")
     parser.add_argument("--duration", type=float, default=1.0, help="scenario duration [s] (default 1)")
     parser.add_argument("--seed", type=int, help="noise seed")
     parser.add_argument("--quiet-plant", action="store_true", help="perfect sensors, no turbulence (Scenario.quiet)")
@@ -44,9 +47,10 @@ def response_cell(metrics):
 
 def format_table(rows):
     """Text table of the matrix, one line per run."""
-    header = ("flap", "loop", "max|beta| deg", "max|beta_c| deg", "response", "missed")
+    header = ("flap", "loop", "max|beta| deg", "max|beta_c| deg", "response", "linear to", "missed")
     cells = [(r["flap"], r["loop"], f"{r['max_flap_deg']:.3f}", f"{r['max_flap_command_deg']:.3f}",
-              response_cell(r), str(r["missed_steps"])) for r in rows]
+              response_cell(r), "end" if r["linear_range_end_s"] is None else f"{r['linear_range_end_s']:.3f} s",
+              str(r["missed_steps"])) for r in rows]
     widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(header)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
     lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
@@ -63,7 +67,8 @@ def _run_one(graph, scenario, bag, loop, name, series, read_loop, series_metrics
             "v_star": summary["v_star"], "max_flap_deg": metrics["max_flap_deg"],
             "max_flap_command_deg": metrics["max_flap_command_deg"],
             "settling_time_s": metrics["settling_time_s"], "growth_rate_per_s": metrics["growth_rate_per_s"],
-            "diverging": metrics["diverging"], "missed_steps": summary["missed_steps"],
+            "diverging": metrics["diverging"], "linear_range_end_s": metrics["linear_range_end_s"],
+            "missed_steps": summary["missed_steps"],
             "wall_s": summary["wall_s"]}
 
 
