@@ -2,14 +2,16 @@
 against 1 worker (the baseline, measured in the same run). Target: >= 1.8x.
 
 The sweep: ``--cases`` LQG cases (plain flap, CG offsets x_alpha spread over 0.15..0.3, Mach 0,
-1 s perturbation run), each run from an empty case cache (fresh output directories). The
+1 s perturbation run), each run from an empty case cache (fresh output directories). Default
+24 cases: at the end one worker may idle while the other finishes its last case, at most one
+case time, 1/12 of the 2-worker sweep at 24 cases (1/6 at 12). The
 ROMs are built once before timing, and every worker runs one warm-up case before the clock
 starts (imports, numba compilation, in-process caches): what is timed is the sweep itself,
 cluster start and stop excluded (they are printed apart). The load average
 is printed before and after: on a machine shared with other jobs, 2 workers cannot get 2 free
 cores and the ratio says more about the load than about Dask.
 
-Usage: .venv/bin/python bench/bench_sweep.py [--cases 12] [--controller lqg]
+Usage: .venv/bin/python bench/bench_sweep.py [--cases 24] [--controller lqg]
 """
 import argparse
 import os
@@ -25,7 +27,7 @@ from flutter_controller.sweep import parse_spec, run_case, run_sweep, start_clie
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=12, help="cases in the sweep (default 12)")
+    parser.add_argument("--cases", type=int, default=24, help="cases in the sweep (default 24)")
     parser.add_argument("--controller", default="lqg", help="design of every case (default lqg)")
     args = parser.parse_args()
     x_alpha = [round(0.15 + 0.15 * k / max(args.cases - 1, 1), 4) for k in range(args.cases)]

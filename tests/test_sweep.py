@@ -9,7 +9,8 @@ pq = pytest.importorskip("pyarrow.parquet")
 pa_csv = pytest.importorskip("pyarrow.csv")
 
 from flutter_controller.cli.main import main
-from flutter_controller.sweep import case_key, load_spec, parse_spec, run_sweep
+from flutter_controller.sweep import (DISTURBED_COLUMNS, PERTURBATION_COLUMNS, case_key, load_spec, parse_spec,
+                                      run_case, run_sweep)
 from flutter_sim.errors import InputError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -101,3 +102,20 @@ def test_cli_bad_spec_is_one_line_exit_2(tmp_path, capsys):
     assert main(["sweep", str(spec), "-o", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown case key" in err[0]
+
+
+def test_lqg_case_has_a_settling_time_and_its_noise_seed_moves_only_the_disturbed_columns():
+    # The perturbation run is noise-free (as `flutter design`): settled, the same for every seed;
+    # the disturbed run uses the case's noise and seed. (The example's perturbation speed: at
+    # 1.1 v*_f the response settles in ~0.26 s, inside the first 90 % of the 1 s record.)
+    base = {"flap": "plain", "controller": "lqg", "perturbation_speed_ratio": 1.1, "measurement_noise": 1e-3}
+    first, again, other = (run_case(dict(parse_spec({"base": base, "grid": {"seed": [seed]}}).cases[0]))
+                           for seed in (0, 0, 1))
+    assert first["error"] is None, first.get("traceback")
+    assert 0 < first["settling_time_s"] < 0.9 and first["closed_loop_growth_rate"] < 0
+    assert {name: other[name] for name in PERTURBATION_COLUMNS} == {name: first[name] for name in PERTURBATION_COLUMNS}
+    assert all(first[name] > 0 for name in DISTURBED_COLUMNS)
+    assert {name: again[name] for name in DISTURBED_COLUMNS} == {name: first[name] for name in DISTURBED_COLUMNS}
+    assert all(other[name] != first[name] for name in DISTURBED_COLUMNS)
+    # 1e-3 rad sensor noise into the LQG: the flap command moves by far more than the noise-free one.
+    assert first["disturbed_rms_flap_command_deg"] > first["max_flap_command_deg"] / 10

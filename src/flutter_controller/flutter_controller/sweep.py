@@ -13,11 +13,16 @@ reproducible from ``seed``). A case is one mapping of these keys:
 | ``controller_options.NAME`` | one design option (``q``, ``r``, ``state_weight`` for lqg, ...) |
 | ``design_speed_ratio``, ``perturbation_speed_ratio`` | as in ``flutter design`` |
 | ``pitch_rate_deg_s``, ``duration_s`` | the perturbation run |
-| ``process_noise``, ``measurement_noise``, ``seed`` | its noise (as in the scenario) and noise seed |
+| ``process_noise``, ``measurement_noise``, ``seed`` | the disturbed run's noise (as in the scenario) and noise seed |
 
 Each case runs the open-loop analysis (`flutter_sim.analysis.analyze`), the design with its
 closed-loop flutter speeds and the pitch-rate perturbation simulation
-(`flutter_controller.study.design_flap`, which runs `simulation.simulate`), all offline.
+(`flutter_controller.study.design_flap`, which runs `simulation.simulate`), all offline. That
+perturbation run is in still air with perfect sensors (paper Fig. 15/16, as ``flutter design``),
+so its columns (settling time, peaks, growth rates) do not depend on the noise keys; the
+``disturbed_*`` columns come from one more closed-loop run of the same fixed design at the
+perturbation speed with the case's noise and seed and the scenario's default light Dryden
+turbulence (vortex source; `flutter_sim.scenario`), and they do.
 `run_case` never raises: a failing case is a row whose ``error`` says why. `run_sweep` runs
 the cases on a Dask cluster (a `distributed.LocalCluster` of processes by default, or the
 scheduler at an address), caches every finished case by its key (a JSON file per case, written
@@ -70,7 +75,9 @@ RESULT_COLUMNS = (
 )
 PERTURBATION_COLUMNS = ("max_flap_deg", "max_flap_command_deg", "settling_time_s", "closed_loop_growth_rate",
                         "open_loop_growth_rate", "closed_loop_peak_pitch_deg")
-CACHE_VERSION = 2  # bump when a case's result would change for the same key
+# The fixed design at the perturbation speed in the case's noise, seed and default turbulence.
+DISTURBED_COLUMNS = ("disturbed_rms_pitch_deg", "disturbed_rms_flap_command_deg", "disturbed_max_flap_command_deg")
+CACHE_VERSION = 3  # bump when a case's result would change for the same key
 
 
 @dataclass
@@ -212,17 +219,20 @@ def run_case(case) -> dict:
     Returns
     -------
     dict
-        The case's keys, ``key``, the `RESULT_COLUMNS` and `PERTURBATION_COLUMNS`, ``rom_nrmse_max``,
-        ``wall_s``, ``error`` (None, or ``Type: message`` of what failed).
+        The case's keys, ``key``, the `RESULT_COLUMNS`, `PERTURBATION_COLUMNS` and
+        `DISTURBED_COLUMNS`, ``rom_nrmse_max``, ``wall_s``, ``error`` (None, or ``Type: message``
+        of what failed).
     """
     from flutter_sim.analysis import analyze
     from flutter_sim.scenario import Scenario
 
+    from .builtin import make_controller
+    from .simulation import simulate
     from .study import design_flap
 
     started = time.perf_counter()
     row = dict(case, key=case_key(case), error=None)
-    row.update({name: None for name in RESULT_COLUMNS + PERTURBATION_COLUMNS + ("rom_nrmse_max",)})
+    row.update({name: None for name in RESULT_COLUMNS + PERTURBATION_COLUMNS + DISTURBED_COLUMNS + ("rom_nrmse_max",)})
     try:
         params, params_file = _section_parameters(case)
         (analysis,), _, _ = analyze(params, [case["flap"]], float(case["mach"]), "rom", progress=False,
@@ -233,10 +243,17 @@ def run_case(case) -> dict:
             "mach": float(case["mach"]), "aero": case["aero"], "pitch_rate_deg_s": float(case["pitch_rate_deg_s"]),
             "duration_s": float(case["duration_s"]), "process_noise": float(case["process_noise"]),
             "measurement_noise": float(case["measurement_noise"]), "seed": int(case["seed"])}, source="case")
-        summary = design_flap(base, case["controller"], _design_options(case), float(case["design_speed_ratio"]),
+        options = _design_options(case)
+        summary = design_flap(base, case["controller"], options, float(case["design_speed_ratio"]),
                               float(case["perturbation_speed_ratio"]), compare_state_weights=False)
         row.update({name: summary[name] for name in RESULT_COLUMNS})
         row.update({name: summary["perturbation"][name] for name in PERTURBATION_COLUMNS})
+        disturbed = base.with_changes(speed_ratio=float(case["perturbation_speed_ratio"]))
+        run = simulate(disturbed, make_controller(
+            {"name": case["controller"], "design_speed": summary["design_speed"], **options}, disturbed))
+        metrics = run.metrics()
+        row.update(disturbed_rms_pitch_deg=metrics.rms_pitch_deg, disturbed_rms_flap_command_deg=metrics.rms_flap_command_deg,
+                   disturbed_max_flap_command_deg=metrics.max_flap_command_deg)
     except Exception as exc:  # a failing case is a row of the table, never the end of the sweep
         message = str(exc).strip().splitlines()
         row["error"] = f"{type(exc).__name__}: {message[0] if message else ''}"
