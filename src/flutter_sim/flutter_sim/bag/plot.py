@@ -77,9 +77,10 @@ def plot_histories(series: Sequence[LoopSeries], path: str, labels: Optional[Seq
                 axis.axvline(run.time_s[shown - 1], color=line.get_color(), linewidth=0.8, linestyle=":")
         if shown < run.step.size:
             column[0].set_xlim(run.time_s[0], run.time_s[-1])  # the run's whole time, the note in the rest
-            column[1].annotate(f"|alpha| > {LINEAR_PITCH_LIMIT_DEG:g} deg at t = {run.time_s[shown - 1]:.3f} s:\n"
-                               "linear model out of range, not drawn on", xy=(run.time_s[shown - 1], 0.0),
-                               xytext=(4, 0), textcoords="offset points", fontsize="small", va="center")
+            # Top left: a diverging run is still small there.
+            column[1].text(0.01, 0.97, f"|alpha| > {LINEAR_PITCH_LIMIT_DEG:g} deg at t = {run.time_s[shown - 1]:.3f} s "
+                           "(dotted): outside the linear model, not drawn",
+                           transform=column[1].transAxes, fontsize="small", va="top")
         if side_by_side:
             column[0].set_title(label)
     for axis, (ylabel, _, _) in zip(axes[:, 0], PANELS):
