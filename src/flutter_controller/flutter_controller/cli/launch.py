@@ -160,8 +160,9 @@ def summary_line(result):
 
     from .scenarios import response_cell
 
-    return (f"{result['bag']}: {result['steps']} steps, {result['missed_steps']} missed, "
-            f"response {response_cell(bag_metrics(result['bag']))}")
+    # The response needs two samples at least (response_metrics).
+    response = response_cell(bag_metrics(result["bag"])) if result["steps"] >= 2 else "-"
+    return f"{result['bag']}: {result['steps']} steps, {result['missed_steps']} missed, response {response}"
 
 
 def print_result(args, result):
