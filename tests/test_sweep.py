@@ -114,8 +114,10 @@ def test_lqg_case_has_a_settling_time_and_its_noise_seed_moves_only_the_disturbe
     assert first["error"] is None, first.get("traceback")
     assert 0 < first["settling_time_s"] < 0.9 and first["closed_loop_growth_rate"] < 0
     assert {name: other[name] for name in PERTURBATION_COLUMNS} == {name: first[name] for name in PERTURBATION_COLUMNS}
-    assert all(first[name] > 0 for name in DISTURBED_COLUMNS)
+    assert first["disturbed_linear_range_end_s"] is None  # these disturbances keep |alpha| <= 10 deg
+    measured = [name for name in DISTURBED_COLUMNS if name != "disturbed_linear_range_end_s"]
+    assert all(first[name] > 0 for name in measured)
     assert {name: again[name] for name in DISTURBED_COLUMNS} == {name: first[name] for name in DISTURBED_COLUMNS}
-    assert all(other[name] != first[name] for name in DISTURBED_COLUMNS)
+    assert all(other[name] != first[name] for name in measured)
     # 1e-3 rad sensor noise into the LQG: the flap command moves by far more than the noise-free one.
     assert first["disturbed_rms_flap_command_deg"] > first["max_flap_command_deg"] / 10

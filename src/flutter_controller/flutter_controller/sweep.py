@@ -22,7 +22,9 @@ perturbation run is in still air with perfect sensors (paper Fig. 15/16, as ``fl
 so its columns (settling time, peaks, growth rates) do not depend on the noise keys; the
 ``disturbed_*`` columns come from one more closed-loop run of the same fixed design at the
 perturbation speed with the case's noise and seed and the scenario's default light Dryden
-turbulence (vortex source; `flutter_sim.scenario`), and they do.
+turbulence (vortex source; `flutter_sim.scenario`), and they do; they are of the part of that
+run inside the linear model's range (|alpha| <= 10 deg), ``disturbed_linear_range_end_s``
+says where a run left it (a noisy LQG whose command the actuator's rate limit clips can diverge).
 `run_case` never raises: a failing case is a row whose ``error`` says why. `run_sweep` runs
 the cases on a Dask cluster (a `distributed.LocalCluster` of processes by default, or the
 scheduler at an address), caches every finished case by its key (a JSON file per case, written
@@ -76,8 +78,9 @@ RESULT_COLUMNS = (
 PERTURBATION_COLUMNS = ("max_flap_deg", "max_flap_command_deg", "settling_time_s", "closed_loop_growth_rate",
                         "open_loop_growth_rate", "closed_loop_peak_pitch_deg")
 # The fixed design at the perturbation speed in the case's noise, seed and default turbulence.
-DISTURBED_COLUMNS = ("disturbed_rms_pitch_deg", "disturbed_rms_flap_command_deg", "disturbed_max_flap_command_deg")
-CACHE_VERSION = 3  # bump when a case's result would change for the same key
+DISTURBED_COLUMNS = ("disturbed_rms_pitch_deg", "disturbed_rms_flap_command_deg", "disturbed_max_flap_command_deg",
+                     "disturbed_linear_range_end_s")
+CACHE_VERSION = 4  # bump when a case's result would change for the same key
 
 
 @dataclass
@@ -224,6 +227,7 @@ def run_case(case) -> dict:
         of what failed).
     """
     from flutter_sim.analysis import analyze
+    from flutter_sim.metrics import linear_response_metrics
     from flutter_sim.scenario import Scenario
 
     from .builtin import make_controller
@@ -251,9 +255,9 @@ def run_case(case) -> dict:
         disturbed = base.with_changes(speed_ratio=float(case["perturbation_speed_ratio"]))
         run = simulate(disturbed, make_controller(
             {"name": case["controller"], "design_speed": summary["design_speed"], **options}, disturbed))
-        metrics = run.metrics()
+        metrics, end_s = linear_response_metrics(run.time_s, run.plunge, run.pitch, run.flap, run.applied_command)
         row.update(disturbed_rms_pitch_deg=metrics.rms_pitch_deg, disturbed_rms_flap_command_deg=metrics.rms_flap_command_deg,
-                   disturbed_max_flap_command_deg=metrics.max_flap_command_deg)
+                   disturbed_max_flap_command_deg=metrics.max_flap_command_deg, disturbed_linear_range_end_s=end_s)
     except Exception as exc:  # a failing case is a row of the table, never the end of the sweep
         message = str(exc).strip().splitlines()
         row["error"] = f"{type(exc).__name__}: {message[0] if message else ''}"

@@ -189,6 +189,28 @@ def response_metrics(time_s, plunge, pitch, flap, flap_command):
     )
 
 
+def linear_response_metrics(time_s, plunge, pitch, flap, flap_command):
+    """`response_metrics` of the part of a response inside the linear range, and where it ended.
+
+    Parameters
+    ----------
+    time_s, plunge, pitch, flap, flap_command : (n,) arrays
+        As for `response_metrics`.
+
+    Returns
+    -------
+    metrics : ResponseMetrics
+        Of the samples before `linear_range_end` (at least the first two), else of all.
+    end_s : float or None
+        Time of the first sample outside the range, from ``time_s[0]`` [s]; None: never.
+    """
+    end = linear_range_end(pitch)
+    inside = slice(0, len(time_s) if end is None else max(end, 2))
+    metrics = response_metrics(np.asarray(time_s)[inside], np.asarray(plunge)[inside], np.asarray(pitch)[inside],
+                               np.asarray(flap)[inside], np.asarray(flap_command)[inside])
+    return metrics, None if end is None else float(time_s[end] - time_s[0])
+
+
 def rms(signal):
     """sqrt(mean(signal^2)) (about zero)."""
     signal = np.asarray(signal, dtype=float)

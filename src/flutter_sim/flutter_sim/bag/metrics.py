@@ -9,7 +9,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from flutter_sim.metrics import linear_range_end, response_metrics
+from flutter_sim.metrics import linear_response_metrics
 from flutter_sim.bag.loop import LoopSeries, missed_steps, read_loop
 
 LATENCY_PERCENTILES = (50, 99)
@@ -19,7 +19,7 @@ def series_metrics(series: LoopSeries) -> dict:
     """Metrics of one run's time histories.
 
     The response numbers are those of the part inside the linear model's range
-    (|alpha| <= 10 deg, `flutter_sim.metrics.linear_range_end`); ``linear_range_end_s`` says
+    (|alpha| <= 10 deg, `flutter_sim.metrics.linear_response_metrics`); ``linear_range_end_s`` says
     where a run left it (None: never).
 
     Returns
@@ -33,14 +33,12 @@ def series_metrics(series: LoopSeries) -> dict:
         ``command_delay_p99_us`` (module docstring; None without matched command/measurement pairs), ``scenario``,
         ``warning``.
     """
-    end = linear_range_end(series.pitch)
-    inside = slice(0, series.step.size if end is None else max(end, 2))
-    response = response_metrics(series.time_s[inside], series.plunge[inside], series.pitch[inside],
-                                series.flap[inside], series.flap_command[inside])
+    response, end_s = linear_response_metrics(series.time_s, series.plunge, series.pitch, series.flap,
+                                              series.flap_command)
     out = {"bag": series.name, "source": series.source, "samples": int(series.step.size),
            "duration_s": float(series.time_s[-1] - series.time_s[0])}
     out.update(response.as_dict())
-    out["linear_range_end_s"] = None if end is None else float(series.time_s[end] - series.time_s[0])
+    out["linear_range_end_s"] = end_s
     out["missed_steps"] = missed_steps(series)
     out["commands"] = int(series.command_steps.size)
     for percentile in LATENCY_PERCENTILES:
