@@ -1,6 +1,9 @@
 # Example sweep (README, "Sweeps"): 4 flaps x 4 CG offsets x 2 plunge frequencies x 2 LQG state
 # weights = 64 cases at Mach 0, each: open-loop analysis, fixed LQG design at 1.05 v*_f and its
-# closed-loop flutter speed, and a 1 s pitch-rate perturbation run at 1.1 v*_f with noise.
+# closed-loop flutter speed, a noise-free 1 s pitch-rate perturbation run at 1.1 v*_f, and the
+# same run disturbed by 1e-3 rad sensor noise (seed 0) and the default light Dryden turbulence.
+# (No process noise: at process_noise 1e-6 the disturbed runs left |alpha| <= 10 deg within
+# 0.05 to 0.9 s in 63 of the 64 cases, README "Sweeps on Dask".)
 # Run: scripts/flutter sweep config/sweep_example.yaml   (local Dask cluster, one worker per CPU)
 description: LQG flutter-speed increase over CG offset, plunge frequency and state weight, per flap
 output: sweeps/example
@@ -12,7 +15,6 @@ base:
   design_speed_ratio: 1.05
   perturbation_speed_ratio: 1.1
   duration_s: 1.0
-  process_noise: 1.0e-6
   measurement_noise: 1.0e-3
   seed: 0
 grid:
