@@ -2,10 +2,12 @@
 
 There is no ``ros2 launch`` on PyPI, so this is the project's launcher. It leases an isolated
 DDS domain (:func:`flutter_sim.ros_runtime.isolated_domain`), writes each node's ROS
-parameters into a ``ros__parameters`` YAML file, starts the children with
-:func:`flutter_sim.ros_runtime.ros_environment`, waits for the plant to finish the scenario
-(the plant itself waits until the controller and the recorder have matched its topics before
-step 0), lets the recorder finalize the bag, then stops whoever is left.
+parameters into a ``ros__parameters`` YAML file, starts the children at once with
+:func:`flutter_sim.ros_runtime.ros_environment` (each builds its own model from the cache; the
+launcher imports no scipy and no rclpy), and waits until the recorder has finalized the bag and
+exited (the plant itself waits until the controller and the recorder have matched its topics
+before step 0; the recorder exits once its bag holds what the plant's end event announces),
+then stops the plant and the controller together.
 
 Two ways to run: :func:`run_scenario` starts the three processes for one run and stops them
 after it (``flutter launch``); :class:`GraphSession` starts them once and loads run after run
@@ -35,7 +37,10 @@ import yaml
 from flutter_sim import ros_runtime, topics
 from flutter_sim.errors import InputError, RunFailed
 from flutter_sim.inputs import load_yaml_file
-from flutter_sim.ros.common import BAG_WRITE_FAILED_STATUS, CONTROLLER_FAILED_STATUS, CONTROLLER_LOST_STATUS
+from flutter_sim.ros.common import (
+    BAG_WRITE_FAILED_STATUS, CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, CONTROLLER_LOST_STATUS, PLANT_DEFAULTS,
+    RECORDER_DEFAULTS, controller_spec,
+)
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -214,8 +219,8 @@ def run_graph(plant_parameters, controller_parameters, recorder_parameters, *, c
     -------
     dict
         The plant's summary (``steps``, ``missed_steps``, ``rejected_commands``, ...), plus
-        ``bag`` (absolute path or None), ``wall_s`` (whole run), ``domain_id``, ``exit_status``
-        (per child).
+        ``bag`` (absolute path or None), ``wall_s`` (whole run), ``phases_s`` (where it went,
+        see :func:`_phases`), ``domain_id``, ``exit_status`` (per child).
 
     Raises
     ------
@@ -284,6 +289,7 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
         controller_name = f"external {shlex.join(controller_command)!r}"
     supervisor.start(CONTROLLER, list(controller_command))
     supervisor.start(PLANT, node_command(PLANT, parameter_file(PLANT, plant_parameters)))
+    seen = {"spawned": time.time(), "controller_ready": None, "bag_final": None}
     running = "running (" + ", ".join(f"{name} pid {child.pid}" for name, child in supervisor.children.items()) + ")"
     # Said once the controller is built (its publisher made the recorder ready): a controller
     # that fails on bad input leaves one line, its error.
@@ -291,19 +297,26 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
     announced = False
 
     deadline = time.monotonic() + discovery_timeout_s + timeout_s
+    recorder = supervisor.children.get(RECORDER)
     while supervisor.running(PLANT):
         if not announced and (ready_file is None or os.path.exists(ready_file)):
+            # When the recorder wrote it (it follows the controller's publisher), not when seen.
+            seen["controller_ready"] = os.stat(ready_file).st_mtime if ready_file else None
             report(running)
             announced = True
-        # The recorder exits 0 by itself once it has the end event (maybe before the plant).
-        if recorder_parameters is not None and supervisor.children[RECORDER].poll() == BAG_WRITE_FAILED_STATUS:
+        if recorder is not None and recorder.poll() == BAG_WRITE_FAILED_STATUS:
             supervisor.stop([PLANT, CONTROLLER])
             summary = _read_summary(plant_parameters["summary_file"])
             cause = supervisor.log_tail(RECORDER, lines=1).removeprefix("flutter_recorder: error: ")
             raise RunFailed(f"{cause}; run stopped at step {summary['steps'] if summary else 0}")
-        if recorder_parameters is not None and supervisor.children[RECORDER].poll() not in (None, 0):
-            raise InputError(f"recorder failed with status {supervisor.children[RECORDER].returncode}: "
+        if recorder is not None and recorder.poll() not in (None, 0):
+            raise InputError(f"recorder failed with status {recorder.returncode}: "
                              f"{supervisor.log_tail(RECORDER)} (logs in {run_dir})")
+        if recorder is not None and recorder.poll() == 0:
+            # The recorder exits 0 by itself once its bag holds everything the plant's end event
+            # announced, and has finalized it: the run is recorded, the plant need not linger.
+            seen["bag_final"] = time.time()
+            break
         # Status 2 is a node's bad-input exit (run_node): the loop cannot run.
         controller_status = supervisor.children[CONTROLLER].poll()
         if controller_status == 2:
@@ -321,27 +334,48 @@ def _supervise(supervisor, run_dir, plant_parameters, controller_parameters, rec
             raise InputError(f"scenario did not finish within {timeout_s + discovery_timeout_s:.0f} s "
                              f"(logs in {run_dir})")
         supervisor.wait(PLANT, CHILD_POLL_S)
+    plant_status = supervisor.children[PLANT].poll()
+    if plant_status == 2:
+        # Bad input the plant found while it built its model (a scenario without open-loop
+        # flutter, a corrupt ROM cache file): its one line, and no bag if it never ran.
+        supervisor.stop_all(last=(RECORDER,))
+        if bag is not None and _read_summary(plant_parameters["summary_file"]) is None:
+            shutil.rmtree(bag, ignore_errors=True)
+        raise InputError(f"plant failed: {supervisor.log_tail(PLANT, lines=1)}")
     if not announced:
         report(running)
-    plant_status = supervisor.children[PLANT].returncode
     controller_status = supervisor.children[CONTROLLER].poll()
     if controller_status is not None or plant_status == CONTROLLER_LOST_STATUS:
         # The controller ended, or left the graph, before the plant did.
         _controller_failed(supervisor, run_dir, bag, plant_parameters["summary_file"],
                            controller_name, controller_status)
-    if plant_status != 0:
+    if plant_status not in (None, 0):
         raise InputError(f"plant exited with status {plant_status}: {supervisor.log_tail(PLANT)} "
                          f"(logs in {run_dir})")
-    report("finalizing bag")
-    if recorder_parameters is not None and supervisor.wait(RECORDER, 10.0) is None:
+    report("bag final" if seen["bag_final"] else "finalizing bag")
+    if recorder is not None and supervisor.wait(RECORDER, 10.0) is None:
         supervisor.stop([RECORDER])
-    supervisor.stop([CONTROLLER])
+    # Plant (if still lingering) and controller together: the bag is final already.
+    supervisor.stop([PLANT, CONTROLLER])
     result = _read_summary(plant_parameters["summary_file"])
     if result is None or not result.get("ended"):
         # Status 0 without the end: the plant was stopped from outside (SIGTERM, SIGINT).
         raise InputError(f"plant stopped before the scenario ended (logs in {run_dir})")
     result["bag"] = bag
+    result["phases_s"] = _phases(seen, result["timeline_unix_s"], time.time())
     return result
+
+
+def _phases(seen, plant, stopped):
+    """Where a one-shot run's wall time went [s]: the plant's and the controller's start-up
+    from the processes' start (in parallel), the start barrier after both, the loop, the bag's
+    finalization after the end event, stopping the children."""
+    ready = seen["controller_ready"] or plant["built"]
+    end = seen["bag_final"] or stopped
+    return {"plant_built_s": plant["built"] - seen["spawned"], "controller_ready_s": ready - seen["spawned"],
+            "start_barrier_s": plant["started"] - max(plant["built"], ready),
+            "loop_s": plant["ended"] - plant["started"], "bag_final_s": end - plant["ended"],
+            "stop_s": stopped - end}
 
 
 def _read_summary(path):
@@ -446,11 +480,7 @@ def graph_parameters(config, overrides, source="config"):
     """
     from dataclasses import fields
 
-    from flutter_sim.ros.plant_node import PLANT_DEFAULTS
-    from flutter_sim.ros.recorder_node import RECORDER_DEFAULTS
     from flutter_sim.scenario import Scenario
-
-    from .controller_node import CONTROLLER_DEFAULTS
 
     scenario_keys = {field.name for field in fields(Scenario)}
     own_keys = {NODE_NAMES[PLANT]: set(PLANT_DEFAULTS), NODE_NAMES[CONTROLLER]: set(CONTROLLER_DEFAULTS),
@@ -510,14 +540,9 @@ def run_scenario(scenario, bag, *, plant=None, controller=None, recorder=None, c
     dict
         See :func:`run_graph`.
     """
-    from flutter_sim.scenario import plant_speed
-
-    from .controller_node import controller_spec
-
-    # Build (or load) the model and the open-loop flutter speed here once: the plant and the
-    # controller then find the ROM in the cache instead of both building it at the same time,
-    # and a scenario without flutter fails before any process starts.
-    plant_speed(scenario)
+    # No model here: the nodes load (or, the first time, build) it themselves while they start,
+    # in parallel; this process stays light (no scipy, no rclpy). A scenario without open-loop
+    # flutter makes the plant exit with its one-line error (status 2).
     if controller_command is not None:
         check_controller_command(controller_command)
     if controller_command is None:
@@ -593,10 +618,6 @@ def run_parameters(scenario, bag, plant=None, controller=None, recorder=None, co
     timeout_s : float
         Generous for a slow machine, bounded when every step waits out its timeout [s].
     """
-    from flutter_sim.ros.plant_node import PLANT_DEFAULTS
-
-    from .controller_node import CONTROLLER_DEFAULTS
-
     plant = dict(plant or {})
     controller = dict(controller or {})
     mode = plant.get("mode", controller.get("mode", PLANT_DEFAULTS["mode"]))
@@ -727,15 +748,17 @@ class GraphSession:
             phases[name] = now - since[0]
             since[0] = now
 
-        # The controller first: a bad controller name or option fails here, before any bag exists.
-        client.load(topics.CONTROLLER_LOAD_WORLD,
-                    dict(scenario_ros_parameters(scenario),
-                         **{key: value for key, value in controller.items() if key in CONTROLLER_RUN_KEYS}))
-        phase("load_controller_s")
-        client.load(topics.LOAD_WORLD, dict(scenario_ros_parameters(scenario), summary_file=summary_file,
-                                            **{key: value for key, value in plant.items() if key in PLANT_RUN_KEYS}))
-        phase("load_plant_s")
-        client.load(topics.RECORDER_LOAD_WORLD, {"bag": bag, "custom_data_json": recorder["custom_data_json"]})
+        # Controller and plant build their run at the same time (the controller's LQG design is
+        # the longer); the recorder's bag only after both: a bad controller name or option
+        # fails here, before any bag exists.
+        client.load((topics.CONTROLLER_LOAD_WORLD,
+                     dict(scenario_ros_parameters(scenario),
+                          **{key: value for key, value in controller.items() if key in CONTROLLER_RUN_KEYS})),
+                    (topics.LOAD_WORLD,
+                     dict(scenario_ros_parameters(scenario), summary_file=summary_file,
+                          **{key: value for key, value in plant.items() if key in PLANT_RUN_KEYS})))
+        phase("load_controller_and_plant_s")
+        client.load((topics.RECORDER_LOAD_WORLD, {"bag": bag, "custom_data_json": recorder["custom_data_json"]}))
         phase("load_recorder_s")
         ends = client.end_events
         client.play()

@@ -1,16 +1,20 @@
 """Helpers shared by the project's nodes (plant, recorder, controller, smoke): the one module
 node modules import from (no node module imports another).
 
-- :func:`run_node`: the small ``main()`` of every node (signals, exit statuses);
+- :func:`run_node`: the small ``main()`` of every node (signals, exit statuses), and
+  :func:`end_process`, how a node process ends once its node is gone;
 - :class:`ShutdownRequested`: a callback ends the node on purpose;
 - :func:`lean_node_options`: rclpy Node options without the services the loop does not use;
 - :func:`scenario_and_parameters`: a :class:`~flutter_sim.scenario.Scenario` from a node's
   ROS parameters named like its fields;
 - :func:`split_scenario_parameters`, :func:`load_world_request`: a run loaded through the
   ``LoadWorld`` service of a graph that stays up;
-- the run modes :data:`LOCKSTEP`, :data:`REALTIME`; :func:`parse_event_detail`.
+- the run modes :data:`LOCKSTEP`, :data:`REALTIME`; :func:`parse_event_detail`;
+- each node's own ROS parameters and their defaults (:data:`PLANT_DEFAULTS`,
+  :data:`CONTROLLER_DEFAULTS`, :data:`RECORDER_DEFAULTS`) and :func:`controller_spec`, so that
+  the launcher checks a run's parameters without importing a node module (and rclpy).
 
-rclpy is imported inside the functions, so this module imports without ROS.
+rclpy is imported inside the functions, so this module imports without ROS (and without numpy).
 """
 import os
 import signal
@@ -23,6 +27,28 @@ REALTIME = "realtime"
 MODES = (LOCKSTEP, REALTIME)
 # Parameters every rclpy node may carry.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+#: The plant node's own parameters and their defaults (besides the scenario fields).
+PLANT_DEFAULTS = {
+    "mode": LOCKSTEP,
+    "autostart": True,
+    "step_timeout_s": 1.0,
+    "discovery_timeout_s": 30.0,
+    "wait_for_controller": True,
+    "wait_for_recorder": False,
+    "wait_for_file": "",
+    "start_settle_s": 0.0,
+    "summary_file": "",
+    "realtime_priority": 80,
+    "realtime_cpus": [-1],   # -1: leave the CPU affinity alone (a ROS integer array cannot be empty)
+}
+#: The controller node's own parameters and their defaults (besides the scenario fields).
+CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": LOCKSTEP,
+                       "command_readers": 1, "realtime_priority": 70}
+#: The recorder node's parameters with defaults of their own (``chunk_bytes`` None: the writer's).
+RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0,
+                     "live_port": 0}
 
 
 #: Exit status of a controller node whose controller failed (raised, answered None or a
@@ -58,7 +84,7 @@ class _TerminationSignal(BaseException):
 def run_node(node_factory, argv=None):
     """Run one node until a signal, an external shutdown, or the node itself ends it.
 
-    The ``main()`` of every project node: ``def main(): sys.exit(run_node(PlantNode))``.
+    The ``main()`` of every project node: ``def main(): end_process(run_node(PlantNode))``.
 
     Parameters
     ----------
@@ -150,6 +176,23 @@ def run_node(node_factory, argv=None):
             signal.signal(sig, handler)
 
 
+def end_process(status):
+    """End a node process with `status` once :func:`run_node` has returned (node destroyed,
+    rclpy shut down, bag closed): stdio flushed and the ``atexit`` handlers run, as at a normal
+    exit, but without the interpreter's teardown of every imported module, which took a node
+    with numpy, scipy and python-control loaded 1.0-1.7 s on the shared 2 cores (measured; 20-50
+    ms this way) and came after the bag was final, on every run's critical path."""
+    import atexit
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed or gone: nothing left to say
+            pass
+    atexit._run_exitfuncs()  # e.g. a coverage tool saving its data
+    os._exit(int(status))
+
+
 def lean_node_options():
     """Keyword arguments of ``rclpy.node.Node`` for the loop's nodes: no parameter services and
     no type-description service, so the executor's wait set holds only what the loop uses."""
@@ -157,6 +200,22 @@ def lean_node_options():
 
     return {"start_parameter_services": False,
             "parameter_overrides": [Parameter("start_type_description_service", value=False)]}
+
+
+def controller_spec(parameters):
+    """The `flutter_controller.builtin.make_controller` spec of a controller node's
+    ``controller`` and ``controller_options_json`` parameters.
+
+    Raises
+    ------
+    InputError
+        If the options are not a JSON object.
+    """
+    from flutter_sim.errors import parse_json_object
+
+    text = parameters.get("controller_options_json", CONTROLLER_DEFAULTS["controller_options_json"])
+    options = parse_json_object(text, "flutter_controller: controller_options_json")
+    return dict(options, name=parameters.get("controller", CONTROLLER_DEFAULTS["controller"]))
 
 
 def check_mode(mode, node_name):

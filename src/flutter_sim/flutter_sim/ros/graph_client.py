@@ -10,6 +10,7 @@ bag is final when the recorder answers ``unload_world``.
 The client node runs in its own rclpy context on the run's domain, so it coexists with
 anything else in the calling process.
 """
+import dataclasses
 import json
 import time
 
@@ -47,8 +48,11 @@ class GraphClient:
                                         topics.CONTROLLER_LOAD_WORLD, topics.RECORDER_LOAD_WORLD,
                                         topics.RECORDER_UNLOAD_WORLD)}
         self.end_events = 0
-        self.node.create_subscription(topics.EVENTS.message_class(), topics.EVENTS.name, self._on_event,
-                                      topics.EVENTS.qos.to_rclpy())
+        # Volatile: a client that joins a graph which has run before must not count the earlier
+        # runs' end events, which the plant's transient-local writer would replay to it.
+        self.events = self.node.create_subscription(
+            topics.EVENTS.message_class(), topics.EVENTS.name, self._on_event,
+            dataclasses.replace(topics.EVENTS.qos, durability="volatile").to_rclpy())
 
     def _on_event(self, event):
         if event.kind == topics.EVENT_END:
@@ -56,39 +60,51 @@ class GraphClient:
 
     def call(self, service, request, timeout_s=60.0):
         """Call `service` (a :class:`flutter_sim.topics.Service`) and return its response."""
-        client = self.clients[service]
+        return self.call_together([(service, request)], timeout_s)[0]
+
+    def call_together(self, calls, timeout_s=60.0):
+        """Send every ``(service, request)`` of `calls` at once (the nodes serve them in
+        parallel, each in its own process) and return the responses in the same order."""
         deadline = time.monotonic() + timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise InputError(f"graph: service {service.name} not available within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.005)
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=max(deadline - time.monotonic(), 0.0))
-        if not future.done():
-            raise InputError(f"graph: {service.name} did not answer within {timeout_s:g} s")
-        return future.result()
+        futures = []
+        for service, request in calls:
+            client = self.clients[service]
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    raise InputError(f"graph: service {service.name} not available within {timeout_s:g} s")
+                self.executor.spin_once(timeout_sec=0.005)
+            futures.append(client.call_async(request))
+        for (service, _), future in zip(calls, futures):
+            self.executor.spin_until_future_complete(future, timeout_sec=max(deadline - time.monotonic(), 0.0))
+            if not future.done():
+                raise InputError(f"graph: {service.name} did not answer within {timeout_s:g} s")
+        return [future.result() for future in futures]
 
     def _check(self, service, result):
         if result.result != self._msg.Result.OK:
             raise InputError(f"graph: {service.name} failed (result {result.result}): {result.error_message}")
 
     def wait_ready(self, timeout_s, alive=lambda: True):
-        """Block until the plant has its peers (leaves LOADING_WORLD); `alive()` False aborts."""
+        """Block until the plant has its peers (leaves LOADING_WORLD) and this client hears its
+        events (so no run's end event can pass unheard); `alive()` False aborts."""
         State = self._msg.SimulationState
         deadline = time.monotonic() + timeout_s
         while True:
             state = self.call(topics.GET_SIMULATION_STATE, self._srv.GetSimulationState.Request(),
                               timeout_s=timeout_s).state.state
-            if state != State.STATE_LOADING_WORLD:
+            if state != State.STATE_LOADING_WORLD and self.events.get_publisher_count() >= 1:
                 return state
             if time.monotonic() > deadline or not alive():
                 raise InputError(f"graph: the plant did not find its peers within {timeout_s:g} s")
             self.executor.spin_once(timeout_sec=0.005)
 
-    def load(self, service, parameters):
-        """``LoadWorld`` on `service` with `parameters` as the JSON resource string."""
-        request = self._srv.LoadWorld.Request(resource_string=json.dumps(parameters))
-        self._check(service, self.call(service, request).result)
+    def load(self, *loads):
+        """``LoadWorld`` on each ``(service, parameters)`` of `loads` (`parameters` as the JSON
+        resource string), sent together; the first failure, in the given order, raises."""
+        requests = [(service, self._srv.LoadWorld.Request(resource_string=json.dumps(parameters)))
+                    for service, parameters in loads]
+        for (service, _), response in zip(requests, self.call_together(requests)):
+            self._check(service, response.result)
 
     def play(self):
         """Set the plant PLAYING (its run starts: start event, measurement 0)."""
