@@ -2,8 +2,8 @@
 # weights = 64 cases at Mach 0, each: open-loop analysis, fixed LQG design at 1.05 v*_f and its
 # closed-loop flutter speed, a noise-free 1 s pitch-rate perturbation run at 1.1 v*_f, and the
 # same run disturbed by 1e-3 rad sensor noise (seed 0) and the default light Dryden turbulence.
-# (No process noise: at process_noise 1e-6 the disturbed runs left |alpha| <= 10 deg within
-# 0.05 to 0.9 s in 63 of the 64 cases, README "Sweeps on Dask".)
+# (No process noise: process_noise 1e-6 is a strong load, and the rate-aware LQG is refused
+# for it on the default actuator; README "Sweeps on Dask".)
 # Run: scripts/flutter sweep config/sweep_example.yaml   (local Dask cluster, one worker per CPU)
 description: LQG flutter-speed increase over CG offset, plunge frequency and state weight, per flap
 output: sweeps/example
