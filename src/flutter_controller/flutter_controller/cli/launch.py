@@ -2,9 +2,12 @@
 
 The three nodes run as separate processes on an isolated DDS domain; the plant starts once the
 others have matched its topics, runs the scenario and ends it; the bag is finalized; every
-child is stopped (also on Ctrl-C / SIGTERM). Prints the bag directory, or with ``--json`` an
-object with ``bag``, ``steps``, ``missed_steps``, ``rejected_commands``, ``wall_s``,
-``steps_per_s``, ``latency_us``, ``phases_s`` (where the wall time went) and the scenario.
+child is stopped (also on Ctrl-C / SIGTERM). Prints one line: the bag directory, the steps, the
+missed steps and the response read back from the bag (``settles 0.25 s``, ``grows 4.5 /s``, as in
+``flutter scenarios``); or with ``--json`` an object with ``bag``, ``steps``, ``missed_steps``,
+``rejected_commands``, ``wall_s``, ``steps_per_s``, ``latency_us`` (the plant's own: measurement
+sent -> the answering command received by the plant; ``bag metrics``' command delay is received
+by the recorder), ``phases_s`` (where the wall time went) and the scenario.
 Before it starts the processes this command imports numpy only (no scipy, rclpy or
 python-control): the nodes load their models themselves, in parallel.
 """
@@ -15,9 +18,14 @@ import sys
 import time
 
 from flutter_sim.cli.analyze import add_aero_argument, add_plant_argument
+from flutter_sim.ros.live_view import DEFAULT_LIVE_PORT
 
 
 def add_arguments(parser):
+    # The defaults said here are flutter_sim.scenario.Scenario's (not imported for --help;
+    # tests/test_cli_help.py holds them to it).
+    parser.epilog = ("Defaults are the scenario's; a --config file's values replace them, and the options "
+                     "given here replace the file's.")
     parser.add_argument("--config", help="YAML parameter file in the ros__parameters layout "
                         "(keys /** or flutter_plant / flutter_controller / flutter_recorder)")
     parser.add_argument("--flap", help="flap kind: plain, morph2, morph3, morph4 (default plain)")
@@ -26,14 +34,19 @@ def add_arguments(parser):
     parser.add_argument("--mach", type=float, help="Mach number (default 0; inside the --aero source's range)")
     parser.add_argument("--controller", help="lqg (default), none, velocity, package.module:Class, "
                         "or an entry point")
+    parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="one keyword option of the controller class, repeatable (VALUE read as YAML: "
+                        "10, 0.5, paper, [pitch, flap]); over the --config file's controller_options_json "
+                        "(example: config/launch_lqg.yaml)")
     parser.add_argument("--external-controller", metavar="COMMAND",
                         help="command line of a controller process that replaces the controller node "
                         "(it must honour the topic contract, docs/topic-contract.md)")
-    parser.add_argument("--speed-ratio", type=float, help="speed as a ratio to the open-loop flutter speed")
+    parser.add_argument("--speed-ratio", type=float, help="speed as a ratio to the open-loop flutter speed "
+                        "(default 1.05)")
     parser.add_argument("--speed", type=float, help="speed as v* (instead of --speed-ratio)")
-    parser.add_argument("--duration", type=float, help="scenario duration [s]")
+    parser.add_argument("--duration", type=float, help="scenario duration [s] (default 1)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="lockstep (default) or realtime")
-    parser.add_argument("--seed", type=int, help="noise seed")
+    parser.add_argument("--seed", type=int, help="noise seed (default 0)")
     parser.add_argument("--quiet-plant", action="store_true", help="perfect sensors, no turbulence (Scenario.quiet)")
     parser.add_argument("--step-timeout", type=float,
                         help="lock-step wait for each command before the step counts as missed [s] (default 1)")
@@ -42,6 +55,9 @@ def add_arguments(parser):
     parser.add_argument("--graph", type=int, metavar="DOMAIN",
                         help="run on the graph a 'launch --serve' keeps up on this ROS domain (no process "
                         "start-up; the served graph's mode)")
+    parser.add_argument("--live", type=int, nargs="?", const=DEFAULT_LIVE_PORT, metavar="PORT",
+                        help="serve the run as it happens on ws://127.0.0.1:PORT (Foxglove WebSocket "
+                        f"protocol, for Foxglove or Lichtblick; PORT default {DEFAULT_LIVE_PORT})")
     parser.add_argument("--serve", action="store_true",
                         help="start the graph and keep it up for your own node: the plant waits for its "
                         "simulation services (step, reset, state; docs/topic-contract.md) instead of playing; "
@@ -72,6 +88,8 @@ def resolve_run(args):
             section.pop("speed_ratio", None)
     scenario, plant, controller, recorder = graph_parameters(config, overrides, source=args.config or "launch")
     scenario = scenario.quiet() if args.quiet_plant else scenario
+    if args.controller_option:
+        controller = with_controller_options(controller, args.controller_option)
     command = None
     if args.external_controller is not None:
         from flutter_sim.errors import InputError
@@ -84,6 +102,25 @@ def resolve_run(args):
             raise InputError("--external-controller: empty command (leave the option out to run the "
                              "controller node)")
     return scenario, plant, controller, recorder, command
+
+
+def with_controller_options(controller, items):
+    """The controller node's parameters with ``--controller-option KEY=VALUE`` items merged into
+    its ``controller_options_json`` (an item wins over the config file's key)."""
+    import yaml
+
+    from flutter_sim.errors import InputError, parse_json_object
+
+    options = parse_json_object(controller.get("controller_options_json", "{}"), "controller_options_json")
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals or not key.strip().isidentifier():
+            raise InputError(f"--controller-option {item!r}: expected KEY=VALUE with KEY a keyword name")
+        try:
+            options[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise InputError(f"--controller-option {item!r}: VALUE is not YAML ({str(exc).splitlines()[0]})") from None
+    return dict(controller, controller_options_json=json.dumps(options))
 
 
 def serve(scenario, plant, controller, recorder):
@@ -120,14 +157,46 @@ def run_on_graph(args, scenario, plant, controller, recorder, command, bag):
     except Interrupted as exc:
         print(f"flutter launch: {exc}", file=sys.stderr)
         return 128 + exc.signum
-    print(json.dumps(result, indent=1) if args.json else result["bag"])
+    print_result(args, result)
     return 0
+
+
+def summary_line(result):
+    """``BAG: 1000 steps, 0 missed, response settles 0.256 s`` (the response from the bag)."""
+    from flutter_sim.bag.metrics import bag_metrics
+
+    from .scenarios import response_cell
+
+    # The response needs two samples at least (response_metrics).
+    response = response_cell(bag_metrics(result["bag"])) if result["steps"] >= 2 else "-"
+    return f"{result['bag']}: {result['steps']} steps, {result['missed_steps']} missed, response {response}"
+
+
+def print_result(args, result):
+    print(json.dumps(result, indent=1) if args.json else summary_line(result))
+
+
+def with_live_view(args, recorder):
+    """``--live PORT``: the recorder's parameters with ``live_port``; the URL is printed once."""
+    from flutter_sim.errors import InputError
+    from flutter_sim.ros.live_view import check_live_port, live_url
+
+    if args.live is None:
+        return recorder
+    if args.graph is not None:
+        raise InputError("--live serves from the recorder this launch starts; a served graph's recorder "
+                         "(--graph) serves only if its 'launch --serve' had --live")
+    check_live_port(args.live)
+    print(f"launch: live view on {live_url(args.live)} (Foxglove or Lichtblick: Open connection > "
+          f"Foxglove WebSocket > {live_url(args.live)})", file=sys.stderr, flush=True)
+    return dict(recorder, live_port=args.live)
 
 
 def run(args):
     from ..launcher import Interrupted, run_scenario
 
     scenario, plant, controller, recorder, command = resolve_run(args)
+    recorder = with_live_view(args, recorder)
     if args.serve:
         if command or args.bag:
             from flutter_sim.errors import InputError
@@ -150,8 +219,5 @@ def run(args):
     except Interrupted as exc:
         print(f"flutter launch: {exc}; children stopped, bag finalized", file=sys.stderr)
         return 128 + exc.signum
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(result["bag"])
+    print_result(args, result)
     return 0

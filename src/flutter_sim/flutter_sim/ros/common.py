@@ -47,7 +47,8 @@ PLANT_DEFAULTS = {
 CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": LOCKSTEP,
                        "command_readers": 1, "realtime_priority": 70}
 #: The recorder node's parameters with defaults of their own (``chunk_bytes`` None: the writer's).
-RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0}
+RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0,
+                     "live_port": 0}
 
 
 #: Exit status of a controller node whose controller failed (raised, answered None or a
