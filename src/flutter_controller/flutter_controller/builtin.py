@@ -13,13 +13,12 @@ import inspect
 from importlib.metadata import entry_points
 
 import numpy as np
-import scipy.signal
 
 from flutter_sim.errors import InputError
 from flutter_sim.plant import MEASURED_OUTPUTS, NoiseModel
 from flutter_sim.scenario import plant_config
 
-from . import designs
+from . import design_cache
 from .lqg import DEFAULT_DESIGN_NOISE
 from .interface import Controller, ControllerContext
 
@@ -75,8 +74,8 @@ class CompensatorController(Controller):
         if self.rate_aware and "rate_weight" not in options:
             options.setdefault("rate_limit_deg_s", context.scenario.flap_rate_limit_deg_s)
             options.setdefault("rate_noise", plant_config(context.scenario).noise)
-        self.compensator = designs.design(self.design_name, context.model, self.design_speed,
-                                          context.dt_tau, **options)
+        self.compensator = design_cache.cached_design(self.design_name, context.model, self.design_speed,
+                                                      context.dt_tau, **options)
         self._selection = np.array([MEASURED_OUTPUTS.index(o) for o in self.compensator.outputs], dtype=int)
         self._runner = self.compensator.runner()
 
@@ -156,6 +155,8 @@ class PitchRateController(Controller):
         self.gain, self.cutoff = float(gain), float(cutoff)
         if not (np.isfinite(self.gain) and np.isfinite(self.cutoff) and self.cutoff > 0):
             raise InputError(f"velocity: gain must be finite and cutoff positive, got {gain}, {cutoff}")
+        import scipy.signal
+
         num, den, _ = scipy.signal.cont2discrete(([self.cutoff, 0.0], [1.0, self.cutoff]),
                                                  context.dt_tau, method="bilinear")
         self._b = np.ravel(num) / den[0]

@@ -17,9 +17,7 @@ Discrete form, step dt [tau], answering y_k with u_k before advancing::
 """
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
-import scipy.signal
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +80,8 @@ class LinearCompensator:
         if r == 0:
             discrete = (np.zeros((0, 0)), np.zeros((0, m)), np.zeros((1, 0)), np.reshape(D, (1, m)))
         else:
+            import scipy.signal
+
             discrete = scipy.signal.cont2discrete((A, B, C, D), dt, method="bilinear")[:4]
         return cls(name, outputs, float(design_speed), float(dt), (A, B, C, D), discrete,
                    info or {}, detail)
@@ -112,6 +112,8 @@ class LinearCompensator:
 
     def state_space(self, discrete=False):
         """``control.StateSpace`` (input y, output beta_c); discrete with ``dt`` if asked."""
+        import control
+
         A, B, C, D = self.discrete if discrete else self.continuous
         return control.ss(A, B, C, D, self.dt) if discrete else control.ss(A, B, C, D)
 

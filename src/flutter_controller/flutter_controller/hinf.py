@@ -25,9 +25,7 @@ weights and noise, the ``structural`` LQG (+29.5 % / +28.4 %), so the robust H-i
 designs here are close to their H2 limit. Its discrete form is
 the Tustin map at the sample step.
 """
-import control
 import numpy as np
-from slycot import sb10ad
 
 from flutter_sim.errors import InputError
 from flutter_sim.plant import MEASURED_OUTPUTS, disturbance_input
@@ -49,6 +47,8 @@ def generalized_plant(model, v_star, dt, outputs=MEASURED_OUTPUTS, q=lqg.DEFAULT
     P : control.StateSpace
     n_exogenous, n_performance : int
     """
+    import control
+
     noise = lqg._noise_model(noise)
     reduced = lqg.control_model(model, "forces").model
     A, B = reduced.state_matrices(v_star)
@@ -95,6 +95,9 @@ def design(model, v_star, dt, outputs=MEASURED_OUTPUTS, q=lqg.DEFAULT_STATE_WEIG
         ``info``: ``gamma``, ``gamma_opt``, ``q``, ``r``; ``detail``: the generalized plant
         and the closed loop of the synthesis (``P``, ``closed_loop``).
     """
+    import control
+    from slycot import sb10ad
+
     relaxation = float(gamma_relaxation)
     if not (np.isfinite(relaxation) and relaxation >= 1.0):
         raise InputError(f"hinf: gamma_relaxation must be >= 1, got {gamma_relaxation}")

@@ -60,7 +60,6 @@ import dataclasses
 from dataclasses import dataclass
 import functools
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -301,6 +300,8 @@ def lqr_gain(A, B, state_weight=DEFAULT_STATE_WEIGHT, control_weight=DEFAULT_CON
     P : (n, n) array
         Solution of A' P + P A - P B R^-1 B' P + Q = 0.
     """
+    import control
+
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     Q = _weight_matrix(state_weight, A.shape[0], "state weight q")
@@ -329,6 +330,8 @@ def kalman_filter_gain(A, C, process_noise_intensity, measurement_noise_intensit
     P : (n, n) array
         Steady error covariance, A P + P A' - P C' V^-1 C P + W = 0.
     """
+    import control
+
     A = np.atleast_2d(np.asarray(A, dtype=float))
     C = np.atleast_2d(np.asarray(C, dtype=float))
     n, m = A.shape[0], C.shape[0]
@@ -479,6 +482,8 @@ class LQGDesign:
 
     def compensator(self):
         """The compensator Eq. 21-22 as a ``control.StateSpace`` (input Y, output beta_c)."""
+        import control
+
         A_c, B_c, C_c = self.compensator_matrices()
         return control.ss(A_c, B_c, C_c, np.zeros((1, self.C.shape[0])))
 
@@ -688,6 +693,8 @@ class DiscreteCompensator:
         gain : (1, n) or (1, n + 1) array
         matrices : (A_k, B_k, C_k, D_k)
         """
+        import control
+
         Ad, Bd, C, M = self.Ad, self.Bd, self.C, self.filter_gain
         n = Ad.shape[0]
         correction = np.eye(n) - M @ C

@@ -16,7 +16,6 @@ perturbation) and the flap-rate gain by 8. Search: a grid over ``GAIN_GRIDS``, t
 Nelder-Mead from the best grid point.
 """
 import numpy as np
-import scipy.optimize
 
 from flutter_sim.errors import InputError
 from flutter_sim.plant import MEASURED_OUTPUTS, zoh_discretize
@@ -40,6 +39,8 @@ def rate_feedback(gains, cutoff):
 
 def tune(model, v_star, dt, outputs=PD_OUTPUTS, cutoff=DEFAULT_CUTOFF):
     """Gains (k per output) by the module's rule; returns (gains, worst decay rate [1/tau])."""
+    import scipy.optimize
+
     C = model.measurement_matrix(outputs)
     sampled = [zoh_discretize(*_plant(model, fraction * v_star), dt) for fraction in TUNING_SPEED_FRACTIONS]
 
