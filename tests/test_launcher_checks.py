@@ -115,6 +115,34 @@ def test_the_launch_command_starts_its_processes_without_importing_scipy_control
     assert json.loads(out.stdout) == []
 
 
+CACHED_CONTROLLER_PATH = textwrap.dedent("""
+    import json, sys
+    from flutter_controller import design_cache
+    from flutter_controller.builtin import make_controller
+    from flutter_sim.scenario import Scenario
+
+    design_cache.cache_dir = lambda: sys.argv[1]
+    make_controller("lqg", Scenario())
+    heavy = sorted(name for name in ("control", "scipy.signal", "matplotlib", "slycot") if name in sys.modules)
+    print(json.dumps(heavy))
+""")
+
+
+def test_the_controller_with_a_cached_design_imports_no_control_scipy_signal_or_matplotlib(tmp_path, monkeypatch):
+    # What the controller node does at start with a warm compensator cache: python-control
+    # (with matplotlib) and scipy.signal were 1.8 s of a cold start at load 7.
+    from flutter_controller import design_cache
+    from flutter_controller.builtin import make_controller
+    from flutter_sim.scenario import Scenario
+
+    monkeypatch.setattr(design_cache, "cache_dir", lambda: str(tmp_path))
+    make_controller("lqg", Scenario())
+    assert len(list(tmp_path.iterdir())) == 1
+    out = subprocess.run([sys.executable, "-c", CACHED_CONTROLLER_PATH, str(tmp_path)], capture_output=True,
+                         text=True, check=True)
+    assert json.loads(out.stdout) == []
+
+
 def test_a_node_that_finds_bad_input_while_it_builds_ends_the_launch_with_its_one_line(tmp_path, monkeypatch, capsys):
     # The launcher builds no model any more: a corrupt ROM cache file is found by the nodes
     # (plant or controller, whichever first), and still reported in one line, without a bag.
