@@ -43,6 +43,8 @@ def test_cold_and_warm_starts_give_the_bits_of_the_design_and_a_warm_start_desig
     context = ControllerContext.from_scenario(SCENARIO)
     direct = designs.design("lqg", context.model, context.v_star, context.dt_tau, **lqg_options(context))
 
+    design = designs.design
+
     def no_design(*args, **kwargs):
         raise AssertionError("a warm start designed")
 
@@ -53,6 +55,8 @@ def test_cold_and_warm_starts_give_the_bits_of_the_design_and_a_warm_start_desig
         assert a.tobytes() == b.tobytes() == c.tobytes()
     assert (warm.outputs, warm.design_speed, warm.dt) == (direct.outputs, direct.design_speed, direct.dt)
     assert warm.info == cold.info and warm.info["rate_weight"] == pytest.approx(direct.info["rate_weight"])
+    monkeypatch.setattr(designs, "design", design)   # the detail, not stored, is designed when asked for
+    assert warm.detail.rate_weight == direct.detail.rate_weight
 
 
 def test_the_key_changes_with_every_input_of_a_design():

@@ -42,8 +42,10 @@ class LinearCompensator:
         LQG costs more than the continuous design that the speed scans use).
     info : dict
         JSON-ready design details (weights, gamma, gains, ...).
-    detail : object
-        The design's own result (e.g. `lqg.LQGDesign`), for inspection.
+    detail : object or callable
+        The design's own result (e.g. `lqg.LQGDesign`), for inspection; a zero-argument
+        callable instead is evaluated when first asked (`design_cache` gives one that designs
+        again, which a controller never asks for).
     """
 
     name: str
@@ -68,9 +70,9 @@ class LinearCompensator:
 
     def __getattribute__(self, name):
         value = object.__getattribute__(self, name)
-        if name == "discrete" and callable(value):
-            value = self._shaped(value())
-            object.__setattr__(self, "discrete", value)
+        if name in ("discrete", "detail") and callable(value):
+            value = self._shaped(value()) if name == "discrete" else value()
+            object.__setattr__(self, name, value)
         return value
 
     @classmethod

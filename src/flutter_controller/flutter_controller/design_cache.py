@@ -6,7 +6,8 @@ alone costs seconds per design. `cached_design` keys a file ``compensator-<hash>
 ``$FLUTTER_CACHE_DIR/compensator`` (or ``<repo>/cache/compensator``, beside the ROM cache of
 `flutter_sim.rom.cache_dir`) by all of them, a format version and a digest of the source of
 the modules that compute designs (an edited design never reads a stale file), and stores the
-continuous and discrete matrices, outputs, design speed, step and the JSON info. Every run,
+continuous and discrete matrices, outputs, design speed, step and the JSON info (the design's
+own ``detail`` is designed again only when asked for, which a controller never does). Every run,
 cold or warm, uses the arrays read back from the file (npz is exact), so a run that designed
 gives the same bits as one that loaded. A model whose ROM has no ``settings`` and ARMA
 coefficients (not a `flutter_sim.rom.AeroROM`) or options that are not JSON-like are designed
@@ -121,14 +122,17 @@ def save(compensator, key, path):
     os.replace(tmp, path)
 
 
-def load(path):
-    """(key, `LinearCompensator`) of an artifact written by `save`; InputError naming a corrupt file."""
+def load(path, detail=None):
+    """(key, `LinearCompensator`) of an artifact written by `save`; InputError naming a corrupt file.
+
+    ``detail``: the compensator's ``detail`` (the design's own result is not stored).
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
             header = json.loads(str(data["header"]))
             forms = {form: tuple(data[f"{form}_{m}"] for m in MATRICES) for form in ("continuous", "discrete")}
         compensator = LinearCompensator(header["name"], header["outputs"], header["design_speed"], header["dt"],
-                                        forms["continuous"], forms["discrete"], header["info"])
+                                        forms["continuous"], forms["discrete"], header["info"], detail)
         return header["key"], compensator
     except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"corrupt compensator cache file {path} (not a readable compensator artifact: "
@@ -148,7 +152,7 @@ def cached_design(name, model, v_star, dt, outputs=MEASURED_OUTPUTS, directory=N
     Returns
     -------
     LinearCompensator
-        Without ``detail`` (the design's own result is not stored).
+        The stored arrays and info; its ``detail``, not stored, is designed again when asked for.
 
     Raises
     ------
@@ -161,8 +165,9 @@ def cached_design(name, model, v_star, dt, outputs=MEASURED_OUTPUTS, directory=N
         return designs.design(name, model, v_star, dt, outputs, **options)
     path = cache_path(key, directory)
     if os.path.exists(path):
-        stored_key, compensator = load(path)
+        stored_key, compensator = load(path, lambda: designs.design(name, model, v_star, dt, outputs, **options).detail)
         if stored_key == key:
             return compensator
-    save(designs.design(name, model, v_star, dt, outputs, **options), key, path)
-    return load(path)[1]
+    designed = designs.design(name, model, v_star, dt, outputs, **options)
+    save(designed, key, path)
+    return load(path, designed.detail)[1]
