@@ -61,7 +61,6 @@ from dataclasses import dataclass
 import functools
 
 import numpy as np
-import scipy.linalg
 
 from flutter_sim.aeroelastic import AeroelasticModel
 from flutter_sim.errors import InputError
@@ -212,6 +211,8 @@ def control_model(model, keep="state"):
     Models without an identified ROM (``model.rom``, e.g. small analytic test models) are used
     unchanged (identity transform).
     """
+    import scipy.linalg
+
     rom = getattr(model, "rom", None)
     if rom is None or not hasattr(rom, "discrete"):
         eye = np.eye(model.n_states)
@@ -365,6 +366,8 @@ def discrete_kalman_gains(Ad, C, Wd, Vd):
     P : (n, n) array
         A-priori error covariance.
     """
+    import scipy.linalg
+
     P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Wd, Vd)
     P = 0.5 * (P + P.T)
     filter_gain = np.linalg.solve(C @ P @ C.T + Vd, C @ P).T
@@ -399,6 +402,8 @@ def zoh_cost_and_noise(A, B, Q, R, W, dt, quadrature=COST_QUADRATURE):
     -------
     Ad, Bd, Qd, Rd, Nd, Wd : arrays
     """
+    import scipy.linalg
+
     n, p = B.shape
     A_aug = np.zeros((n + p, n + p))
     A_aug[:n, :n], A_aug[:n, n:] = A, B
@@ -575,6 +580,8 @@ def rate_aware_design(design, rate_weight):
     LQGDesign
         ``rate_weight`` = rho, ``lqr_gain`` (1, n + 1) on [x_hat; beta_c].
     """
+    import scipy.linalg
+
     rho = _positive(rate_weight, "rate weight")
     A_u, B_u = command_integrator_plant(design.A, design.B)
     Q_u = scipy.linalg.block_diag(design.state_weight, [[design.control_weight]])
@@ -694,6 +701,7 @@ class DiscreteCompensator:
         matrices : (A_k, B_k, C_k, D_k)
         """
         import control
+        import scipy.linalg
 
         Ad, Bd, C, M = self.Ad, self.Bd, self.C, self.filter_gain
         n = Ad.shape[0]
@@ -776,6 +784,8 @@ def sampled_command_rate_std(Ad, Bd, C, Wd, Vd, matrices, dt):
     float
         [rad per unit tau] (times omega_alpha: rad/s).
     """
+    import scipy.linalg
+
     A_k, B_k, C_k, D_k = matrices
     Bd = np.asarray(Bd, dtype=float).reshape(-1, 1)
     n, r, m = Ad.shape[0], A_k.shape[0], C.shape[0]
