@@ -17,9 +17,7 @@ Discrete form, step dt [tau], answering y_k with u_k before advancing::
 """
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
-import scipy.signal
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,8 +42,10 @@ class LinearCompensator:
         LQG costs more than the continuous design that the speed scans use).
     info : dict
         JSON-ready design details (weights, gamma, gains, ...).
-    detail : object
-        The design's own result (e.g. `lqg.LQGDesign`), for inspection.
+    detail : object or callable
+        The design's own result (e.g. `lqg.LQGDesign`), for inspection; a zero-argument
+        callable instead is evaluated when first asked (`design_cache` gives one that designs
+        again, which a controller never asks for).
     """
 
     name: str
@@ -70,9 +70,9 @@ class LinearCompensator:
 
     def __getattribute__(self, name):
         value = object.__getattribute__(self, name)
-        if name == "discrete" and callable(value):
-            value = self._shaped(value())
-            object.__setattr__(self, "discrete", value)
+        if name in ("discrete", "detail") and callable(value):
+            value = self._shaped(value()) if name == "discrete" else value()
+            object.__setattr__(self, name, value)
         return value
 
     @classmethod
@@ -82,6 +82,8 @@ class LinearCompensator:
         if r == 0:
             discrete = (np.zeros((0, 0)), np.zeros((0, m)), np.zeros((1, 0)), np.reshape(D, (1, m)))
         else:
+            import scipy.signal
+
             discrete = scipy.signal.cont2discrete((A, B, C, D), dt, method="bilinear")[:4]
         return cls(name, outputs, float(design_speed), float(dt), (A, B, C, D), discrete,
                    info or {}, detail)
@@ -112,6 +114,8 @@ class LinearCompensator:
 
     def state_space(self, discrete=False):
         """``control.StateSpace`` (input y, output beta_c); discrete with ``dt`` if asked."""
+        import control
+
         A, B, C, D = self.discrete if discrete else self.continuous
         return control.ss(A, B, C, D, self.dt) if discrete else control.ss(A, B, C, D)
 

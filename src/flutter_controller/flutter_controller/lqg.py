@@ -60,9 +60,7 @@ import dataclasses
 from dataclasses import dataclass
 import functools
 
-import control
 import numpy as np
-import scipy.linalg
 
 from flutter_sim.aeroelastic import AeroelasticModel
 from flutter_sim.errors import InputError
@@ -213,6 +211,8 @@ def control_model(model, keep="state"):
     Models without an identified ROM (``model.rom``, e.g. small analytic test models) are used
     unchanged (identity transform).
     """
+    import scipy.linalg
+
     rom = getattr(model, "rom", None)
     if rom is None or not hasattr(rom, "discrete"):
         eye = np.eye(model.n_states)
@@ -301,6 +301,8 @@ def lqr_gain(A, B, state_weight=DEFAULT_STATE_WEIGHT, control_weight=DEFAULT_CON
     P : (n, n) array
         Solution of A' P + P A - P B R^-1 B' P + Q = 0.
     """
+    import control
+
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     Q = _weight_matrix(state_weight, A.shape[0], "state weight q")
@@ -329,6 +331,8 @@ def kalman_filter_gain(A, C, process_noise_intensity, measurement_noise_intensit
     P : (n, n) array
         Steady error covariance, A P + P A' - P C' V^-1 C P + W = 0.
     """
+    import control
+
     A = np.atleast_2d(np.asarray(A, dtype=float))
     C = np.atleast_2d(np.asarray(C, dtype=float))
     n, m = A.shape[0], C.shape[0]
@@ -362,6 +366,8 @@ def discrete_kalman_gains(Ad, C, Wd, Vd):
     P : (n, n) array
         A-priori error covariance.
     """
+    import scipy.linalg
+
     P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Wd, Vd)
     P = 0.5 * (P + P.T)
     filter_gain = np.linalg.solve(C @ P @ C.T + Vd, C @ P).T
@@ -396,6 +402,8 @@ def zoh_cost_and_noise(A, B, Q, R, W, dt, quadrature=COST_QUADRATURE):
     -------
     Ad, Bd, Qd, Rd, Nd, Wd : arrays
     """
+    import scipy.linalg
+
     n, p = B.shape
     A_aug = np.zeros((n + p, n + p))
     A_aug[:n, :n], A_aug[:n, n:] = A, B
@@ -479,6 +487,8 @@ class LQGDesign:
 
     def compensator(self):
         """The compensator Eq. 21-22 as a ``control.StateSpace`` (input Y, output beta_c)."""
+        import control
+
         A_c, B_c, C_c = self.compensator_matrices()
         return control.ss(A_c, B_c, C_c, np.zeros((1, self.C.shape[0])))
 
@@ -570,6 +580,8 @@ def rate_aware_design(design, rate_weight):
     LQGDesign
         ``rate_weight`` = rho, ``lqr_gain`` (1, n + 1) on [x_hat; beta_c].
     """
+    import scipy.linalg
+
     rho = _positive(rate_weight, "rate weight")
     A_u, B_u = command_integrator_plant(design.A, design.B)
     Q_u = scipy.linalg.block_diag(design.state_weight, [[design.control_weight]])
@@ -688,6 +700,9 @@ class DiscreteCompensator:
         gain : (1, n) or (1, n + 1) array
         matrices : (A_k, B_k, C_k, D_k)
         """
+        import control
+        import scipy.linalg
+
         Ad, Bd, C, M = self.Ad, self.Bd, self.C, self.filter_gain
         n = Ad.shape[0]
         correction = np.eye(n) - M @ C
@@ -769,6 +784,8 @@ def sampled_command_rate_std(Ad, Bd, C, Wd, Vd, matrices, dt):
     float
         [rad per unit tau] (times omega_alpha: rad/s).
     """
+    import scipy.linalg
+
     A_k, B_k, C_k, D_k = matrices
     Bd = np.asarray(Bd, dtype=float).reshape(-1, 1)
     n, r, m = Ad.shape[0], A_k.shape[0], C.shape[0]
