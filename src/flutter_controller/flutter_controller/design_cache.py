@@ -89,12 +89,9 @@ def design_key(name, model, v_star, dt, outputs, options):
     rom = getattr(model, "rom", None)
     if not all(hasattr(rom, attribute) for attribute in ("settings", "arma_a", "arma_b")):
         return None
-    coefficients = hashlib.sha256()
-    for array in (rom.arma_a, rom.arma_b):
-        coefficients.update(np.ascontiguousarray(array, dtype=float).tobytes())
     key = {"format": COMPENSATOR_FORMAT_VERSION, "code": design_source_digest(), "design": name,
-           "section": dataclasses.asdict(model.params), "rom": rom.settings,
-           "rom_coefficients": coefficients.hexdigest(), "v_star": float(v_star), "dt": float(dt),
+           "section": dataclasses.asdict(model.params), "rom": rom_module.rom_identity(rom),
+           "v_star": float(v_star), "dt": float(dt),
            "outputs": list(outputs), "options": options}
     try:  # canonical: what a saved header reads back as
         return json.loads(json.dumps(key, sort_keys=True, default=_json_value))

@@ -476,6 +476,15 @@ def _cache_settings(source, settings, channel=None):
     return key
 
 
+def rom_identity(rom):
+    """What identifies a ROM's numbers (a JSON-ready dict): its cache settings and a SHA-256 of its
+    ARMA coefficients (the key of artifacts derived from it: designs, flutter points)."""
+    coefficients = hashlib.sha256()
+    for array in (rom.arma_a, rom.arma_b):
+        coefficients.update(np.ascontiguousarray(array, dtype=float).tobytes())
+    return {"settings": rom.settings, "coefficients": coefficients.hexdigest()}
+
+
 def cache_dir():
     """Directory of cached ROM artifacts: ``$FLUTTER_CACHE_DIR/rom`` or ``<repo>/cache/rom``."""
     root = os.environ.get("FLUTTER_CACHE_DIR")

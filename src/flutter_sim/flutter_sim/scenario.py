@@ -57,6 +57,7 @@ from .aero.registry import DEFAULT_SOURCE
 from .aeroelastic import build_model
 from .errors import InputError
 from .flutter import find_flutter
+from .flutter_cache import cached_open_loop_flutter
 from .full_plant import DEFAULT_PLANT_KIND, PLANT_KINDS, FullOrderPlant, stepper_class
 from .plant import WIND_TUNNEL_SENSOR_STD, DiscretePlant, GustInput, PlantConfig
 from .rom import get_gust_rom
@@ -309,7 +310,9 @@ def scenario_model(scenario):
 def _open_loop_flutter(params, flap, mach, aero, grid=None):
     model = _model(params, flap, mach, aero, grid)
     try:
-        result = find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu)
+        result = cached_open_loop_flutter(
+            model, OPEN_LOOP_SPEED_RANGE,
+            lambda: find_flutter(lambda v: model.state_matrices(v)[0], *OPEN_LOOP_SPEED_RANGE, mu=params.mu))
     except ValueError as exc:  # e.g. a section already unstable at the lowest speed
         raise InputError(f"open-loop flutter search of the {flap} flap at Mach {mach:g} ({aero}) "
                          f"failed: {exc}") from None
