@@ -131,15 +131,18 @@ def cached_euler_machs(params, flap_kind, machs, grid):
 
 
 def train_roms(args):
+    """`flutter_sim.aero.euler.sweep.sweep_roms`: cached ROMs skipped, `--workers` cases at a time."""
+    from flutter_sim.aero.euler.sweep import sweep_roms
     from flutter_sim.structure import resolve_parameters
-    params = resolve_parameters(args.preset)
-    for kind in args.flaps:
-        for mach in args.machs:
-            start = time.process_time()
-            rom = euler_rom(params, kind, mach, args.grid)
-            print(f"{args.grid} {kind} M{mach:g}: na={rom.na} nb={rom.nb} held-out NRMSE "
-                  f"{', '.join(f'{e:.4f}' for e in rom.validation_nrmse)}; CPU {time.process_time() - start:.0f} s",
-                  flush=True)
+
+    def report(outcome):
+        detail = (f"FAILED: {outcome.error}" if outcome.status == "failed" else
+                  f"{outcome.status}, na={outcome.na} nb={outcome.nb} held-out NRMSE "
+                  f"{', '.join(f'{e:.4f}' for e in outcome.heldout_nrmse)}; CPU {outcome.cpu_s:.0f} s")
+        print(f"{args.grid} {outcome.flap} M{outcome.mach:g}: {detail}", flush=True)
+
+    sweep_roms(resolve_parameters(args.preset), args.flaps, args.machs, "euler",
+               {"grid": args.grid, "progress": False}, workers=args.workers, progress=sys.stderr.isatty(), report=report)
 
 
 HARMONIC_HEADER = ["grid", "motion", "mach", "dof", "flap_order", "k", "load", "euler_mag", "euler_phase_deg",
@@ -375,6 +378,7 @@ def main(argv=None):
     roms.add_argument("--flaps", nargs="+", default=["plain"])
     roms.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     roms.add_argument("--preset", default=None)
+    roms.add_argument("--workers", type=int, default=1, help="parallel worker processes (cases at a time)")
     roms.set_defaults(run=train_roms)
     harm = sub.add_parser("harmonic", help="Euler against possio, harmonic motion")
     harm.add_argument("--grid", default="G1")

@@ -1,4 +1,4 @@
-"""``flutter cfd``: the Euler solver's entry points (steady NACA 0012, forced harmonic motion)."""
+"""``flutter cfd``: the Euler solver's entry points (steady NACA 0012, forced harmonic motion, ROM sweep)."""
 import json
 import os
 
@@ -6,7 +6,7 @@ from ..errors import InputError, parse_number_option
 
 
 def add_arguments(parser):
-    sub = parser.add_subparsers(dest="cfd_command", metavar="steady|harmonic", parser_class=type(parser))
+    sub = parser.add_subparsers(dest="cfd_command", metavar="steady|harmonic|roms", parser_class=type(parser))
     sub.required = True
     steady = sub.add_parser("steady", help="steady NACA 0012: C_l, C_d, C_m (quarter chord)")
     steady.add_argument("--mach", required=True, metavar="M")
@@ -32,6 +32,14 @@ def add_arguments(parser):
     harmonic.add_argument("--periods", default="3", metavar="N", help="periods after the one-period ramp")
     harmonic.add_argument("--ds", default="0.2", metavar="DS", help="time step in s = U t / b")
     _common(harmonic)
+    roms = sub.add_parser("roms", help="train the Euler ROMs of flaps x Mach numbers in parallel (cached ones skipped)")
+    roms.add_argument("--grid", default="G1", metavar="G0|G1|G2|G3")
+    roms.add_argument("--flaps", nargs="+", default=["plain"], metavar="KIND",
+                      help="plain, morph2, morph3, morph4 or all (default plain)")
+    roms.add_argument("--machs", nargs="+", required=True, metavar="M")
+    roms.add_argument("--workers", default="1", metavar="N", help="parallel worker processes (default 1)")
+    roms.add_argument("--preset", metavar="NAME", help="structural preset (default karpel1981)")
+    roms.add_argument("--json", action="store_true", help="print one JSON object per case on stdout")
 
 
 def _common(parser):
@@ -49,7 +57,42 @@ def _plot_dir(path):
 
 
 def run(args):
-    return _steady(args) if args.cfd_command == "steady" else _harmonic(args)
+    return {"steady": _steady, "harmonic": _harmonic, "roms": _roms}[args.cfd_command](args)
+
+
+def _roms(args):
+    from dataclasses import asdict
+
+    from tqdm import tqdm
+
+    from ..aero.euler.sweep import sweep_roms
+    from ..errors import RunFailed
+    from ..flaps import resolve_flap_kinds
+    from ..structure import resolve_parameters
+
+    flaps = [kind for selection in args.flaps for kind in resolve_flap_kinds(selection)]
+    machs = [parse_number_option(value, "machs") for value in args.machs]
+    workers = parse_number_option(args.workers, "workers", 1, 1024)
+    if workers != int(workers):
+        raise InputError(f"--workers must be a whole number, got {args.workers}")
+
+    def report(outcome):
+        if args.json:
+            tqdm.write(json.dumps(dict(asdict(outcome), grid=args.grid)))
+        elif outcome.status == "failed":
+            tqdm.write(f"{args.grid} {outcome.flap} M{outcome.mach:g}: FAILED: {outcome.error}")
+        else:
+            tqdm.write(f"{args.grid} {outcome.flap} M{outcome.mach:g}: {outcome.status}, ARMA({outcome.na}, "
+                       f"{outcome.nb}), held-out NRMSE {', '.join(f'{e:.4f}' for e in outcome.heldout_nrmse)}; "
+                       f"CPU {outcome.cpu_s:.0f} s")
+
+    outcomes = sweep_roms(resolve_parameters(preset=args.preset), flaps, machs, "euler", {"grid": args.grid, "progress": False},
+                          workers=int(workers), report=report)
+    failed = [o for o in outcomes if o.status == "failed"]
+    if failed:
+        raise RunFailed(f"{len(failed)} of {len(outcomes)} cases failed: "
+                        + "; ".join(f"{o.flap} M{o.mach:g}" for o in failed))
+    return 0
 
 
 def _steady(args):

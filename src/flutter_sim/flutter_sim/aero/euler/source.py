@@ -189,6 +189,12 @@ class EulerSource:
         """Physical time step [nominal chords / a_inf] of one BDF2 step."""
         return self.ds / self.steps_per_sample * SEMICHORD / self.mach
 
+    def base_flow(self):
+        """The converged steady flow at rest (alpha = 0) the motion starts from (cached, see
+        `steady_flow`); a fresh copy each call, as `simulate` advances it in place."""
+        flow, _ = steady_flow(self.grid, self.mach, 0.0, self.scheme)
+        return flow
+
     def simulate(self, motion: Motion):
         """Load coefficients [C_l, C_m, C_beta] (n, 3) of a sampled motion starting from rest."""
         from tqdm import tqdm
@@ -196,8 +202,7 @@ class EulerSource:
         from flutter_sim.aero.vortex import _hermite_substeps
 
         check_motion_step(self, motion)
-        flow, _ = steady_flow(self.grid, self.mach, 0.0, self.scheme)
-        run = UnsteadyRun(flow, self.kinematics, self.physical_step(), self.motion, self.dual_time)
+        run = UnsteadyRun(self.base_flow(), self.kinematics, self.physical_step(), self.motion, self.dual_time)
         sub = _hermite_substeps(motion, self.steps_per_sample)   # ((n-1) m + 1, 6)
         # the first sample is reached from rest in steps_per_sample steps as well
         lead = np.linspace(0.0, 1.0, self.steps_per_sample + 1)[1:-1, None] * sub[:1]
