@@ -29,6 +29,7 @@ HARMONIC_AMPLITUDE = 0.001   # per component [rad or h/b]; the sum peaks below 0
 # (dof, flap order): pitch, plunge, plain flap and the morphing flaps
 HARMONIC_MODES = (("pitch", 1), ("plunge", 1), ("flap", 1), ("flap", 2), ("flap", 3), ("flap", 4))
 TARGET_MAGNITUDE, TARGET_PHASE_DEG = 0.05, 5.0
+ROM_RECORD_STEPS = 646 + 801   # physical steps of the 3211 training and held-out records at ds = 0.2
 
 
 def _write_csv(name, header, rows):
@@ -285,7 +286,7 @@ def boundary(args):
     """Fig. 10 layout: Euler (G1, cached ROMs only) beside vortex/Prandtl-Glauert and possio."""
     from flutter_sim.flutter import (flutter_boundaries_by_source, flutter_boundary_over_mach,
                                      plot_flutter_boundaries_by_source)
-    from flutter_sim.cli.analyze import lowest_speed
+    from flutter_sim.analysis import lowest_speed
     from flutter_sim.rom import get_rom
     from flutter_sim.structure import resolve_parameters
     params = resolve_parameters(args.preset)
@@ -335,11 +336,56 @@ def boundary(args):
     _fragment("40_boundary", "\n".join(lines))
 
 
+GRID_CELLS = {"G0": 80 * 32, "G1": 160 * 64, "G2": 320 * 128, "G3": 640 * 256}
+
+
+def step_cost(grid, steps, mach=0.5):
+    """CPU seconds per physical step and mean inner iterations of the first `steps` steps of the
+    3211 training motion (plain flap, transpiration), from the cached steady flow of `grid` or,
+    if it is not cached, from the finest cached coarser one prolonged by injection (not
+    re-converged: its steps carry the steady convergence on top, an upper bound of the cost).
+
+    Returns
+    -------
+    cpu_per_step : float
+    mean_inner : float
+    start : str
+        Which flow the steps started from.
+    """
+    from flutter_sim.aero.euler.grid import GRID_LEVELS, make_grid
+    from flutter_sim.aero.euler.source import EulerSource, steady_cache_path, steady_flow
+    from flutter_sim.aero.euler.solver import EulerFlow
+    from flutter_sim.aero.euler.unsteady import UnsteadyRun
+    from flutter_sim.rom import training_motion
+    from flutter_sim.structure import resolve_parameters
+    params = resolve_parameters(None)
+    source = EulerSource(params.a, params.hinge_c, 1, mach, grid=grid, progress=False)
+    candidates = sorted((g for g in GRID_LEVELS if GRID_LEVELS[g] >= GRID_LEVELS[grid]), key=GRID_LEVELS.get)
+    start = next((g for g in candidates if os.path.exists(steady_cache_path(g, mach)[1])), None)
+    if start is None:
+        raise SystemExit(f"no cached steady flow at Mach {mach:g} on {grid} or coarser")
+    flow = steady_flow(start, mach)[0]
+    while flow.grid.name != grid:
+        finer = next(g for g, level in GRID_LEVELS.items() if level == GRID_LEVELS[flow.grid.name] // 2)
+        fine = EulerFlow(make_grid(finer), mach)
+        fine.prolong_from(flow)
+        flow = fine
+    run = UnsteadyRun(flow, source.kinematics, source.physical_step(), source.motion, source.dual_time)
+    motion = training_motion(source.ds)
+    cpu = time.process_time()
+    for n in range(steps):
+        run.step(motion.displacement[n], motion.rate[n])
+    return (time.process_time() - cpu) / steps, float(np.mean(run.inner_counts)), (
+        f"{start} steady flow" + ("" if start == grid else f", prolonged to {grid}"))
+
+
 def grid_study(args):
-    """Euler-ROM flutter speed of the plain flap on the grids whose ROMs are cached."""
+    """Euler-ROM flutter speed of the plain flap on the grids whose ROMs are cached, and the
+    measured cost per training step of every grid (G3's ROM extrapolated from it)."""
     from flutter_sim.aeroelastic import AeroelasticModel
     from flutter_sim.flutter import find_flutter
-    from flutter_sim.cli.analyze import lowest_speed
+    from flutter_sim.analysis import lowest_speed
+    from flutter_sim.aero.euler.source import STEADY_MAX_ITERATIONS
     from flutter_sim.structure import resolve_parameters
     params = resolve_parameters(args.preset)
     rows = []
@@ -349,16 +395,15 @@ def grid_study(args):
                 continue
             rom = euler_rom(params, "plain", mach, grid)
             result = find_flutter(AeroelasticModel(params, rom).state_matrix, lowest_speed(params), 2.0, mu=params.mu)
-            cells = {"G0": 80 * 32, "G1": 160 * 64, "G2": 320 * 128, "G3": 640 * 256}[grid]
-            rows.append([mach, grid, cells, result.flutter_speed if result else None,
+            rows.append([mach, grid, GRID_CELLS[grid], result.flutter_speed if result else None,
                          result.frequency_ratio if result else None, result.unstable_mode if result else None,
                          rom.na, rom.nb, float(max(rom.validation_nrmse))])
     _write_csv("grid_study.csv", ["mach", "grid", "cells", "flutter_speed", "frequency_ratio", "unstable_mode",
                                   "rom_na", "rom_nb", "rom_max_heldout_nrmse"], rows)
     lines = ["## Grid study: the Euler-ROM flutter speed (plain flap)", "",
-             "Command: `make validate-rom VALIDATE_ROM=\"grid --grids G0 G1 G2\"` (uses the cached ROMs; train "
-             "with `scripts/validate_euler_rom.py roms --grid G2 --machs 0.5`). Change against the finest grid "
-             "present at each Mach.", "",
+             f"Command: `make validate-rom VALIDATE_ROM=\"grid --grids {' '.join(args.grids)} --cost-steps "
+             f"{args.cost_steps}\"` (uses the cached ROMs and trains none; train with `scripts/flutter cfd roms "
+             "--grid G2 --machs 0.5 0.85`). Change against the finest grid present at each Mach.", "",
              "| Mach | grid | cells | v*_f | w_f/w_a | mode | na, nb | held-out NRMSE | change vs finest |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for mach in args.machs:
@@ -367,6 +412,28 @@ def grid_study(args):
         for r in sel:
             lines.append(f"| {r[0]:g} | {r[1]} | {r[2]} | {r[3]:.4f} | {r[4]:.3f} | {r[5]} | {r[6]}, {r[7]} | "
                          f"{r[8]:.4f} | {100 * (r[3] - finest[3]) / finest[3]:+.2f} % |")
+    missing = [f"{g} M{m:g}" for m in args.machs for g in args.grids
+               if not any(r[0] == m and r[1] == g for r in rows)]
+    lines += ["", "Not cached (not run): " + (", ".join(missing) or "none") + "."]
+    if args.cost_steps:
+        costs = []
+        for grid in args.cost_grids:
+            cpu, inner, start = step_cost(grid, args.cost_steps)
+            costs.append([grid, GRID_CELLS[grid], args.cost_steps, cpu, inner, start])
+            print(costs[-1], flush=True)
+        _write_csv("grid_cost.csv", ["grid", "cells", "steps", "cpu_s_per_step", "mean_inner", "start"], costs)
+        lines += ["", f"Cost per physical step: the first {args.cost_steps} steps of the 3211 training motion "
+                  "(plain flap, Mach 0.5, transpiration), CPU seconds of one process on this shared machine "
+                  f"(load average {os.getloadavg()[0]:.1f} on 2 cores at the end). A ROM is the two records "
+                  f"(3211 training and held-out multisine, {ROM_RECORD_STEPS} steps) plus the steady base flow "
+                  f"(at most {STEADY_MAX_ITERATIONS} iterations on the grid, each about one inner iteration, plus "
+                  "the coarser levels of the sequence): the estimate is records x CPU per step + "
+                  f"{STEADY_MAX_ITERATIONS} x CPU per inner iteration.", "",
+                  "| grid | cells | steps | CPU per step [s] | mean inner iterations | started from | "
+                  "ROM estimate [CPU min] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for c in costs:
+            estimate = ROM_RECORD_STEPS * c[3] + STEADY_MAX_ITERATIONS * c[3] / c[4]
+            lines.append(f"| {c[0]} | {c[1]} | {c[2]} | {c[3]:.3f} | {c[4]:.1f} | {c[5]} | {estimate / 60:.0f} |")
     _fragment("50_grid", "\n".join(lines))
 
 
@@ -402,6 +469,8 @@ def main(argv=None):
     grid.add_argument("--grids", nargs="+", default=["G0", "G1", "G2", "G3"])
     grid.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.85])
     grid.add_argument("--preset", default=None)
+    grid.add_argument("--cost-steps", type=int, default=0, help="measure the CPU cost of this many training steps")
+    grid.add_argument("--cost-grids", nargs="+", default=["G1", "G2", "G3"])
     grid.set_defaults(run=grid_study)
     every = sub.add_parser("all", help="every section in turn (trains the plain-flap G1 ROMs first)")
     every.set_defaults(run=lambda _: [main(section) for section in (

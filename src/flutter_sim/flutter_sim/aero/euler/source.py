@@ -36,6 +36,24 @@ def check_grid_and_mach(grid, mach, mach_range):
         raise InputError(f"mach must be in [{lo:g}, {hi:g}] for the Euler source, got {mach}")
 
 
+def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residual_drop=STEADY_DROP,
+                      max_iterations=STEADY_MAX_ITERATIONS, coefficient_tolerance=None, start_from=None):
+    """Cache key and file of the `steady_flow` of these arguments (the file may not exist yet).
+
+    Returns
+    -------
+    key : dict
+    path : str
+    """
+    key = {"grid": grid_name, "mach": float(mach), "alpha_deg": float(alpha_deg), "scheme": scheme.as_dict(),
+           "drop": residual_drop, "max_iterations": max_iterations, "version": SOLVER_VERSION,
+           "coefficient_tolerance": None if coefficient_tolerance is None else list(coefficient_tolerance)}
+    if start_from is not None:
+        key["start_from"] = start_from.cache_key
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    return key, os.path.join(cache_dir(), f"steady-{digest}.npz")
+
+
 def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residual_drop=STEADY_DROP,
                 max_iterations=STEADY_MAX_ITERATIONS, progress=None, cache=True, coefficient_tolerance=None,
                 start_from=None):
@@ -51,13 +69,8 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residua
     history : ndarray
         RMS density residual per iteration on the requested grid.
     """
-    key = {"grid": grid_name, "mach": float(mach), "alpha_deg": float(alpha_deg), "scheme": scheme.as_dict(),
-           "drop": residual_drop, "max_iterations": max_iterations, "version": SOLVER_VERSION,
-           "coefficient_tolerance": None if coefficient_tolerance is None else list(coefficient_tolerance)}
-    if start_from is not None:
-        key["start_from"] = start_from.cache_key
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    path = os.path.join(cache_dir(), f"steady-{digest}.npz")
+    key, path = steady_cache_path(grid_name, mach, alpha_deg, scheme, residual_drop, max_iterations,
+                                  coefficient_tolerance, start_from)
     flow = EulerFlow(make_grid(grid_name), mach, alpha_deg, scheme)
     if cache and os.path.exists(path):
         try:
