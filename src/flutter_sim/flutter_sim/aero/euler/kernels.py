@@ -357,14 +357,15 @@ def _smooth_lines_j(r, eps):
 
 
 @njit(cache=True)
-def pseudo_iteration(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, cfl, eps_smooth, k2, k4,
+def pseudo_iteration(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, cfl, eps_smooth, eps_smooth_normal, k2, k4,
                      sxi, syi, sxj, syj, gi, gj, wall_flux, dsx, dsy, far):
     """One five-stage pseudo-time iteration of the (dual-time) system, in place on w.
 
     Steady: dt_phys <= 0 (no physical time term). Unsteady: BDF2 with the current geometry
     (vol, face vectors, grid fluxes at level n+1) and w_n, w_nm1 with vol_n, vol_nm1; the
     3/(2 dt) term is treated point-implicitly in each stage. Local pseudo time steps from the
-    spectral radii, implicit residual smoothing with coefficient eps_smooth in both directions.
+    spectral radii, implicit residual smoothing with coefficient eps_smooth around the airfoil
+    (i) and eps_smooth_normal across the grid lines (j; 0: none).
 
     Returns
     -------
@@ -422,7 +423,8 @@ def pseudo_iteration(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, cfl, eps_smoot
                     res[i, j, k] *= step
         if eps_smooth > 0.0:
             _smooth_periodic(res, eps_smooth)
-            _smooth_lines_j(res, eps_smooth)
+        if eps_smooth_normal > 0.0:
+            _smooth_lines_j(res, eps_smooth_normal)
         alpha = RK_ALPHA[stage]
         for i in range(ni):
             for j in range(nj):

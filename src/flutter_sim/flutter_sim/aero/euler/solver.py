@@ -8,6 +8,15 @@ nominal chords (`motion.SEMICHORD`).
 Stability note (measured): the five-stage scheme with residual smoothing runs at CFL 4 with
 smoothing 0.4 on these O-grids; CFL 6 with smoothing 0.75 (stable on a circular cylinder's
 polar grid) diverges in the cells along the grid line leaving the sharp trailing edge.
+
+Low Mach (measured on G0, alpha 0, from free stream): the smoothing across the grid lines (j,
+wall to far field) lets a global acoustic mode grow in pseudo time (pressure, not entropy;
+radially standing, over the whole domain), the faster the lower the Mach number: x4.5 per 250
+iterations at Mach 0.3, x2.8 at 0.35, x1.6 at 0.4, decaying at 0.5. Neither CFL 3 nor other
+boundary closures of the smoothing stop it; smoothing around the airfoil only converges
+(Mach 0.3: 4e-5 in 1500 iterations where both directions reach non-finite values at 3550).
+`SchemeSettings.for_mach` therefore switches the normal smoothing off below
+`NORMAL_SMOOTHING_MIN_MACH` (from 0.4 up the scheme, and every cached result, is unchanged).
 """
 from dataclasses import dataclass, asdict
 
@@ -19,6 +28,8 @@ from . import kernels
 from .grid import make_grid, GRID_LEVELS
 
 GAMMA = kernels.GAMMA
+# Below this free-stream Mach number the default scheme does not smooth across the grid lines.
+NORMAL_SMOOTHING_MIN_MACH = 0.4
 # The point-vortex far-field correction is centred at the quarter chord.
 VORTEX_CENTRE = (0.25, 0.0)
 
@@ -34,16 +45,36 @@ class SchemeSettings:
     cfl : float
         Pseudo-time CFL number of the five-stage scheme with residual smoothing.
     smoothing : float
-        Implicit residual smoothing coefficient (both directions).
+        Implicit residual smoothing coefficient around the airfoil (i), and across the grid
+        lines (j) unless `normal_smoothing` is given.
+    normal_smoothing : float or None
+        Smoothing coefficient across the grid lines (None: `smoothing`).
     """
 
     k2: float = 0.5
     k4: float = 1.0 / 32.0
     cfl: float = 4.0
     smoothing: float = 0.4
+    normal_smoothing: float = None
+
+    @classmethod
+    def for_mach(cls, mach):
+        """The default settings at free-stream Mach `mach` (no normal smoothing below
+        `NORMAL_SMOOTHING_MIN_MACH`: see the module's low-Mach note)."""
+        return cls() if mach >= NORMAL_SMOOTHING_MIN_MACH else cls(normal_smoothing=0.0)
+
+    @property
+    def normal(self):
+        """The smoothing coefficient across the grid lines (j)."""
+        return self.smoothing if self.normal_smoothing is None else self.normal_smoothing
 
     def as_dict(self):
-        return asdict(self)
+        """The settings (keys of the caches); ``normal_smoothing`` only when set, so the keys of
+        the settings that smooth both directions alike are those from before it existed."""
+        settings = asdict(self)
+        if self.normal_smoothing is None:
+            del settings["normal_smoothing"]
+        return settings
 
 
 def grid_metrics(x, y):
@@ -84,11 +115,13 @@ class EulerFlow:
         Free-stream Mach number.
     alpha_deg : float
         Free-stream angle of attack [deg].
-    scheme : SchemeSettings
+    scheme : SchemeSettings, optional
+        Default: `SchemeSettings.for_mach`.
     """
 
-    def __init__(self, grid, mach, alpha_deg=0.0, scheme=SchemeSettings()):
-        self.grid, self.mach, self.scheme = grid, float(mach), scheme
+    def __init__(self, grid, mach, alpha_deg=0.0, scheme=None):
+        self.grid, self.mach = grid, float(mach)
+        self.scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
         self.alpha = np.radians(alpha_deg)
         ni, nj = grid.shape
         self.set_geometry(grid.x, grid.y)
@@ -172,7 +205,7 @@ class EulerFlow:
             w_n = w_nm1 = self.w
             vol_n = vol_nm1 = self.vol
         return kernels.pseudo_iteration(
-            self.w, w_n, w_nm1, self.vol, vol_n, vol_nm1, float(dt), s.cfl, s.smoothing, s.k2, s.k4,
+            self.w, w_n, w_nm1, self.vol, vol_n, vol_nm1, float(dt), s.cfl, s.smoothing, s.normal, s.k2, s.k4,
             self.sxi, self.syi, self.sxj, self.syj, self.gi, self.gj, self.wall_flux, self.dsx,
             self.dsy, self.far)
 

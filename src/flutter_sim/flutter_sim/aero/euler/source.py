@@ -3,6 +3,7 @@ import hashlib
 import json
 import os
 import tempfile
+from dataclasses import replace
 
 import numpy as np
 
@@ -36,7 +37,7 @@ def check_grid_and_mach(grid, mach, mach_range):
         raise InputError(f"mach must be in [{lo:g}, {hi:g}] for the Euler source, got {mach}")
 
 
-def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residual_drop=STEADY_DROP,
+def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEADY_DROP,
                       max_iterations=STEADY_MAX_ITERATIONS, coefficient_tolerance=None, start_from=None):
     """Cache key and file of the `steady_flow` of these arguments (the file may not exist yet).
 
@@ -45,6 +46,7 @@ def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), r
     key : dict
     path : str
     """
+    scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
     key = {"grid": grid_name, "mach": float(mach), "alpha_deg": float(alpha_deg), "scheme": scheme.as_dict(),
            "drop": residual_drop, "max_iterations": max_iterations, "version": SOLVER_VERSION,
            "coefficient_tolerance": None if coefficient_tolerance is None else list(coefficient_tolerance)}
@@ -54,7 +56,7 @@ def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), r
     return key, os.path.join(cache_dir(), f"steady-{digest}.npz")
 
 
-def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residual_drop=STEADY_DROP,
+def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEADY_DROP,
                 max_iterations=STEADY_MAX_ITERATIONS, progress=None, cache=True, coefficient_tolerance=None,
                 start_from=None):
     """Converged steady flow on grid `grid_name`, by grid sequencing from the coarsest grid.
@@ -62,6 +64,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residua
     Each finer nested grid starts from the prolonged solution of the one below (`start_from`:
     a given converged flow on the next coarser grid, with a `cache_key`, instead). The result is
     cached (``cache_dir()``, written atomically) keyed by everything that determines it.
+    `scheme` defaults to `SchemeSettings.for_mach`.
 
     Returns
     -------
@@ -69,6 +72,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residua
     history : ndarray
         RMS density residual per iteration on the requested grid.
     """
+    scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
     key, path = steady_cache_path(grid_name, mach, alpha_deg, scheme, residual_drop, max_iterations,
                                   coefficient_tolerance, start_from)
     flow = EulerFlow(make_grid(grid_name), mach, alpha_deg, scheme)
@@ -85,7 +89,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residua
                     return flow, data["history"].copy()
         except (OSError, ValueError, KeyError):
             pass  # unreadable: recompute and overwrite
-    # On divergence (seen at Mach 0.3 with CFL 4 on the test grid) the whole sequence restarts
+    # On divergence (non-finite residual) the whole sequence restarts
     # from free stream with CFL and smoothing reduced by a quarter, twice at most.
     for attempt in range(RETRIES + 1):
         try:
@@ -95,7 +99,8 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=SchemeSettings(), residua
         except InputError:
             if attempt == RETRIES:
                 raise
-            scheme = SchemeSettings(scheme.k2, scheme.k4, 0.75 * scheme.cfl, 0.75 * scheme.smoothing)
+            scheme = replace(scheme, cfl=0.75 * scheme.cfl, smoothing=0.75 * scheme.smoothing,
+                             normal_smoothing=None if scheme.normal_smoothing is None else 0.75 * scheme.normal_smoothing)
     if cache:
         os.makedirs(cache_dir(), exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache_dir(), suffix=".npz.tmp")
@@ -156,7 +161,8 @@ class EulerSource:
     steps_per_sample : int
         Physical BDF2 steps per sample (the motion between samples by cubic Hermite
         interpolation of displacement and rate).
-    scheme : SchemeSettings
+    scheme : SchemeSettings, optional
+        Default: `SchemeSettings.for_mach` of `mach`.
     dual_time : DualTimeSettings
     progress : bool or None
         tqdm progress bar over the physical steps (None: only on a terminal).
@@ -168,7 +174,7 @@ class EulerSource:
     CFD = True
 
     def __init__(self, a, c, flap_order, mach, grid="G1", motion="transpiration", ds=0.2,
-                 steps_per_sample=1, scheme=SchemeSettings(), dual_time=DualTimeSettings(), progress=None):
+                 steps_per_sample=1, scheme=None, dual_time=DualTimeSettings(), progress=None):
         check_grid_and_mach(grid, mach, self.MACH_RANGE)
         if motion not in MOTION_MODES:
             raise InputError(f"unknown motion mode {motion!r}; expected one of {', '.join(MOTION_MODES)}")
@@ -182,7 +188,8 @@ class EulerSource:
         self.a, self.c, self.flap_order = float(a), float(c), int(flap_order)
         self.mach, self.grid, self.motion = float(mach), grid, motion
         self.ds, self.steps_per_sample = float(ds), int(steps_per_sample)
-        self.scheme, self.dual_time, self.progress = scheme, dual_time, progress
+        self.scheme = SchemeSettings.for_mach(self.mach) if scheme is None else scheme
+        self.dual_time, self.progress = dual_time, progress
         self.last_run = None
 
     @classmethod
