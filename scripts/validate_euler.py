@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Validation runs of the Euler solver (`make validate`): writes docs/validation/.
 
-Sections (run all, or name some): steady, harmonic, linearity, training, ct5.
+Sections (run all, or name some): steady, low_mach, harmonic, linearity, training, ct5.
 Each section writes CSV (+ PNG) and a Markdown fragment under docs/validation/euler/; the
 report docs/validation/euler.md is assembled from the fragments present, so a section can be
 re-run alone.
@@ -359,13 +359,51 @@ def section_rom(args):
         f"(C_l / C_m / C_beta); {cpu:.0f} s CPU for the training and the held-out runs."]))
 
 
+LOW_MACH_CASES = (0.3, 0.35, 0.4, 0.5)
+LOW_MACH_ITERATIONS = 1500
+
+
+def section_low_mach(args):
+    """Steady convergence from free stream at low Mach (alpha 0, G0 unless --grid): the residual
+    smoothing across the grid lines on (the scheme from Mach 0.4 up) and off (below 0.4)."""
+    from flutter_sim.aero.euler.grid import make_grid
+    from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings
+    grid = make_grid(args.grid)
+    rows = []
+    for mach in LOW_MACH_CASES:
+        for label, scheme in (("both directions", SchemeSettings()),
+                              ("around the airfoil only", SchemeSettings(normal_smoothing=0.0))):
+            flow = EulerFlow(grid, mach, 0.0, scheme)
+            start = time.process_time()
+            try:
+                history = flow.solve_steady(max_iterations=LOW_MACH_ITERATIONS, residual_drop=1e-14)
+                relative = history / history[0]
+                row = [args.grid, mach, label, relative[:500].min(), relative[-1], len(history)]
+            except Exception as exc:   # a non-finite residual: the divergence being documented
+                row = [args.grid, mach, label, float("nan"), float("inf"), str(exc).split("iteration ")[-1]]
+            rows.append(row + [time.process_time() - start])
+            print(rows[-1], flush=True)
+    _write_csv("low_mach.csv", ["grid", "mach", "smoothing", "min_drop_first_500", "drop_at_end", "iterations",
+                                "cpu_s"], rows)
+    lines = ["## Low-Mach steady convergence: residual smoothing across the grid lines", "",
+             f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, "
+             f"{LOW_MACH_ITERATIONS} iterations, default CFL 4 and smoothing 0.4; relative RMS density residual. "
+             "Smoothing across the grid lines (wall to far field) lets an acoustic mode grow below Mach 0.5; "
+             "`SchemeSettings.for_mach` leaves it out below Mach 0.4 (`NORMAL_SMOOTHING_MIN_MACH`), where the "
+             "growth is fast, and keeps the scheme (and every cached result) unchanged from 0.4 up.", "",
+             "| grid | Mach | smoothing | lowest residual, first 500 it. | residual at the end | iterations | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]:.1e} | {r[4]:.1e} | {r[5]} | {r[6]:.0f} |" for r in rows]
+    _fragment("15_low_mach", "\n".join(lines))
+
+
 def section_tables(args):
     """Rebuild the steady table from the row files present (no runs)."""
     steady_fragment()
 
 
 SECTIONS = {"tables": section_tables, "checks": section_checks, "steady": section_steady, "harmonic": section_harmonic, "linearity": section_linearity,
-            "training": section_training, "ct5": section_ct5,
+            "training": section_training, "ct5": section_ct5, "low_mach": section_low_mach,
             "rom": section_rom}
 
 
