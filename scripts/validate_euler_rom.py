@@ -278,6 +278,7 @@ def linearity(args):
     _fragment("30_linearity", "\n".join(lines))
 
 
+MAX_VALID_NRMSE = 0.05   # a ROM whose held-out error exceeds this does not represent its source
 BOUNDARY_HEADER = ["source", "flap", "mach", "flutter_speed", "frequency_ratio", "reduced_frequency",
                    "unstable_mode", "rom_na", "rom_nb", "rom_max_heldout_nrmse"]
 
@@ -305,6 +306,7 @@ def boundary(args):
                                                     if result else [None] * 4)
                             + [model_rom.na, model_rom.nb, float(max(model_rom.validation_nrmse))])
     _write_csv("boundary.csv", BOUNDARY_HEADER, rows)
+    fit_error = {(r[0], r[1], r[2]): r[-1] for r in rows}
     plot_flutter_boundaries_by_source(by_source, os.path.join(PARTS, "fig10_boundary_sources.png"))
     missing = {kind: [m for m in machs if m not in [p for p, _ in by_source["euler"][kind]]] for kind in args.flaps}
     lines = ["## Flutter boundary, paper Fig. 10 layout: Euler beside vortex/Prandtl-Glauert and possio", "",
@@ -327,11 +329,14 @@ def boundary(args):
                 elif result is None:
                     cells.append("none | - | -")
                 else:
-                    cells.append(f"{result.flutter_speed:.4f} | {result.frequency_ratio:.3f} | {result.unstable_mode}")
+                    error = fit_error[(src, kind, mach)]
+                    flag = f" (ROM held-out NRMSE {100 * error:.0f} %: not valid)" if error > MAX_VALID_NRMSE else ""
+                    cells.append(f"{result.flutter_speed:.4f}{flag} | {result.frequency_ratio:.3f} | {result.unstable_mode}")
             lines.append(f"| {kind} | {mach:g} | " + " | ".join(cells) + " |")
     lines += ["", "Not run (no cached Euler ROM on G1): "
               + ("; ".join(f"{k}: {', '.join(f'{m:g}' for m in ms)}" for k, ms in missing.items() if ms) or "none")
-              + ". vortex stops at Mach 0.7 (its range). CSV: `euler_rom/boundary.csv` (with each ROM's ARMA "
+              + f". Points marked not valid: the ROM's held-out NRMSE exceeds {100 * MAX_VALID_NRMSE:g} % (e.g. a "
+              "base flow that did not converge). vortex stops at Mach 0.7 (its range). CSV: `euler_rom/boundary.csv` (with each ROM's ARMA "
               "orders and held-out NRMSE)."]
     _fragment("40_boundary", "\n".join(lines))
 
