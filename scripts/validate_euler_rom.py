@@ -29,6 +29,7 @@ HARMONIC_AMPLITUDE = 0.001   # per component [rad or h/b]; the sum peaks below 0
 # (dof, flap order): pitch, plunge, plain flap and the morphing flaps
 HARMONIC_MODES = (("pitch", 1), ("plunge", 1), ("flap", 1), ("flap", 2), ("flap", 3), ("flap", 4))
 TARGET_MAGNITUDE, TARGET_PHASE_DEG = 0.05, 5.0
+ROM_RECORD_STEPS = 646 + 801   # physical steps of the 3211 training and held-out records at ds = 0.2
 
 
 def _write_csv(name, header, rows):
@@ -131,15 +132,18 @@ def cached_euler_machs(params, flap_kind, machs, grid):
 
 
 def train_roms(args):
+    """`flutter_sim.aero.euler.sweep.sweep_roms`: cached ROMs skipped, `--workers` cases at a time."""
+    from flutter_sim.aero.euler.sweep import sweep_roms
     from flutter_sim.structure import resolve_parameters
-    params = resolve_parameters(args.preset)
-    for kind in args.flaps:
-        for mach in args.machs:
-            start = time.process_time()
-            rom = euler_rom(params, kind, mach, args.grid)
-            print(f"{args.grid} {kind} M{mach:g}: na={rom.na} nb={rom.nb} held-out NRMSE "
-                  f"{', '.join(f'{e:.4f}' for e in rom.validation_nrmse)}; CPU {time.process_time() - start:.0f} s",
-                  flush=True)
+
+    def report(outcome):
+        detail = (f"FAILED: {outcome.error}" if outcome.status == "failed" else
+                  f"{outcome.status}, na={outcome.na} nb={outcome.nb} held-out NRMSE "
+                  f"{', '.join(f'{e:.4f}' for e in outcome.heldout_nrmse)}; CPU {outcome.cpu_s:.0f} s")
+        print(f"{args.grid} {outcome.flap} M{outcome.mach:g}: {detail}", flush=True)
+
+    sweep_roms(resolve_parameters(args.preset), args.flaps, args.machs, "euler",
+               {"grid": args.grid, "progress": False}, workers=args.workers, progress=sys.stderr.isatty(), report=report)
 
 
 HARMONIC_HEADER = ["grid", "motion", "mach", "dof", "flap_order", "k", "load", "euler_mag", "euler_phase_deg",
@@ -274,6 +278,7 @@ def linearity(args):
     _fragment("30_linearity", "\n".join(lines))
 
 
+MAX_VALID_NRMSE = 0.05   # a ROM whose held-out error exceeds this does not represent its source
 BOUNDARY_HEADER = ["source", "flap", "mach", "flutter_speed", "frequency_ratio", "reduced_frequency",
                    "unstable_mode", "rom_na", "rom_nb", "rom_max_heldout_nrmse"]
 
@@ -282,7 +287,7 @@ def boundary(args):
     """Fig. 10 layout: Euler (G1, cached ROMs only) beside vortex/Prandtl-Glauert and possio."""
     from flutter_sim.flutter import (flutter_boundaries_by_source, flutter_boundary_over_mach,
                                      plot_flutter_boundaries_by_source)
-    from flutter_sim.cli.analyze import lowest_speed
+    from flutter_sim.analysis import lowest_speed
     from flutter_sim.rom import get_rom
     from flutter_sim.structure import resolve_parameters
     params = resolve_parameters(args.preset)
@@ -301,6 +306,7 @@ def boundary(args):
                                                     if result else [None] * 4)
                             + [model_rom.na, model_rom.nb, float(max(model_rom.validation_nrmse))])
     _write_csv("boundary.csv", BOUNDARY_HEADER, rows)
+    fit_error = {(r[0], r[1], r[2]): r[-1] for r in rows}
     plot_flutter_boundaries_by_source(by_source, os.path.join(PARTS, "fig10_boundary_sources.png"))
     missing = {kind: [m for m in machs if m not in [p for p, _ in by_source["euler"][kind]]] for kind in args.flaps}
     lines = ["## Flutter boundary, paper Fig. 10 layout: Euler beside vortex/Prandtl-Glauert and possio", "",
@@ -323,20 +329,68 @@ def boundary(args):
                 elif result is None:
                     cells.append("none | - | -")
                 else:
-                    cells.append(f"{result.flutter_speed:.4f} | {result.frequency_ratio:.3f} | {result.unstable_mode}")
+                    error = fit_error[(src, kind, mach)]
+                    flag = f" (ROM held-out NRMSE {100 * error:.0f} %: not valid)" if error > MAX_VALID_NRMSE else ""
+                    cells.append(f"{result.flutter_speed:.4f}{flag} | {result.frequency_ratio:.3f} | {result.unstable_mode}")
             lines.append(f"| {kind} | {mach:g} | " + " | ".join(cells) + " |")
     lines += ["", "Not run (no cached Euler ROM on G1): "
               + ("; ".join(f"{k}: {', '.join(f'{m:g}' for m in ms)}" for k, ms in missing.items() if ms) or "none")
-              + ". vortex stops at Mach 0.7 (its range). CSV: `euler_rom/boundary.csv` (with each ROM's ARMA "
+              + f". Points marked not valid: the ROM's held-out NRMSE exceeds {100 * MAX_VALID_NRMSE:g} % (e.g. a "
+              "base flow that did not converge). vortex stops at Mach 0.7 (its range). CSV: `euler_rom/boundary.csv` (with each ROM's ARMA "
               "orders and held-out NRMSE)."]
     _fragment("40_boundary", "\n".join(lines))
 
 
+GRID_CELLS = {"G0": 80 * 32, "G1": 160 * 64, "G2": 320 * 128, "G3": 640 * 256}
+
+
+def step_cost(grid, steps, mach=0.5):
+    """CPU seconds per physical step and mean inner iterations of the first `steps` steps of the
+    3211 training motion (plain flap, transpiration), from the cached steady flow of `grid` or,
+    if it is not cached, from the finest cached coarser one prolonged by injection (not
+    re-converged: its steps carry the steady convergence on top, an upper bound of the cost).
+
+    Returns
+    -------
+    cpu_per_step : float
+    mean_inner : float
+    start : str
+        Which flow the steps started from.
+    """
+    from flutter_sim.aero.euler.grid import GRID_LEVELS, make_grid
+    from flutter_sim.aero.euler.source import EulerSource, steady_cache_path, steady_flow
+    from flutter_sim.aero.euler.solver import EulerFlow
+    from flutter_sim.aero.euler.unsteady import UnsteadyRun
+    from flutter_sim.rom import training_motion
+    from flutter_sim.structure import resolve_parameters
+    params = resolve_parameters(None)
+    source = EulerSource(params.a, params.hinge_c, 1, mach, grid=grid, progress=False)
+    candidates = sorted((g for g in GRID_LEVELS if GRID_LEVELS[g] >= GRID_LEVELS[grid]), key=GRID_LEVELS.get)
+    start = next((g for g in candidates if os.path.exists(steady_cache_path(g, mach)[1])), None)
+    if start is None:
+        raise SystemExit(f"no cached steady flow at Mach {mach:g} on {grid} or coarser")
+    flow = steady_flow(start, mach)[0]
+    while flow.grid.name != grid:
+        finer = next(g for g, level in GRID_LEVELS.items() if level == GRID_LEVELS[flow.grid.name] // 2)
+        fine = EulerFlow(make_grid(finer), mach)
+        fine.prolong_from(flow)
+        flow = fine
+    run = UnsteadyRun(flow, source.kinematics, source.physical_step(), source.motion, source.dual_time)
+    motion = training_motion(source.ds)
+    cpu = time.process_time()
+    for n in range(steps):
+        run.step(motion.displacement[n], motion.rate[n])
+    return (time.process_time() - cpu) / steps, float(np.mean(run.inner_counts)), (
+        f"{start} steady flow" + ("" if start == grid else f", prolonged to {grid}"))
+
+
 def grid_study(args):
-    """Euler-ROM flutter speed of the plain flap on the grids whose ROMs are cached."""
+    """Euler-ROM flutter speed of the plain flap on the grids whose ROMs are cached, and the
+    measured cost per training step of every grid (G3's ROM extrapolated from it)."""
     from flutter_sim.aeroelastic import AeroelasticModel
     from flutter_sim.flutter import find_flutter
-    from flutter_sim.cli.analyze import lowest_speed
+    from flutter_sim.analysis import lowest_speed
+    from flutter_sim.aero.euler.source import STEADY_MAX_ITERATIONS
     from flutter_sim.structure import resolve_parameters
     params = resolve_parameters(args.preset)
     rows = []
@@ -346,16 +400,15 @@ def grid_study(args):
                 continue
             rom = euler_rom(params, "plain", mach, grid)
             result = find_flutter(AeroelasticModel(params, rom).state_matrix, lowest_speed(params), 2.0, mu=params.mu)
-            cells = {"G0": 80 * 32, "G1": 160 * 64, "G2": 320 * 128, "G3": 640 * 256}[grid]
-            rows.append([mach, grid, cells, result.flutter_speed if result else None,
+            rows.append([mach, grid, GRID_CELLS[grid], result.flutter_speed if result else None,
                          result.frequency_ratio if result else None, result.unstable_mode if result else None,
                          rom.na, rom.nb, float(max(rom.validation_nrmse))])
     _write_csv("grid_study.csv", ["mach", "grid", "cells", "flutter_speed", "frequency_ratio", "unstable_mode",
                                   "rom_na", "rom_nb", "rom_max_heldout_nrmse"], rows)
     lines = ["## Grid study: the Euler-ROM flutter speed (plain flap)", "",
-             "Command: `make validate-rom VALIDATE_ROM=\"grid --grids G0 G1 G2\"` (uses the cached ROMs; train "
-             "with `scripts/validate_euler_rom.py roms --grid G2 --machs 0.5`). Change against the finest grid "
-             "present at each Mach.", "",
+             f"Command: `make validate-rom VALIDATE_ROM=\"grid --grids {' '.join(args.grids)} --cost-steps "
+             f"{args.cost_steps}\"` (uses the cached ROMs and trains none; train with `scripts/flutter cfd roms "
+             "--grid G2 --machs 0.5 0.85`). Change against the finest grid present at each Mach.", "",
              "| Mach | grid | cells | v*_f | w_f/w_a | mode | na, nb | held-out NRMSE | change vs finest |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for mach in args.machs:
@@ -364,6 +417,28 @@ def grid_study(args):
         for r in sel:
             lines.append(f"| {r[0]:g} | {r[1]} | {r[2]} | {r[3]:.4f} | {r[4]:.3f} | {r[5]} | {r[6]}, {r[7]} | "
                          f"{r[8]:.4f} | {100 * (r[3] - finest[3]) / finest[3]:+.2f} % |")
+    missing = [f"{g} M{m:g}" for m in args.machs for g in args.grids
+               if not any(r[0] == m and r[1] == g for r in rows)]
+    lines += ["", "Not cached (not run): " + (", ".join(missing) or "none") + "."]
+    if args.cost_steps:
+        costs = []
+        for grid in args.cost_grids:
+            cpu, inner, start = step_cost(grid, args.cost_steps)
+            costs.append([grid, GRID_CELLS[grid], args.cost_steps, cpu, inner, start])
+            print(costs[-1], flush=True)
+        _write_csv("grid_cost.csv", ["grid", "cells", "steps", "cpu_s_per_step", "mean_inner", "start"], costs)
+        lines += ["", f"Cost per physical step: the first {args.cost_steps} steps of the 3211 training motion "
+                  "(plain flap, Mach 0.5, transpiration), CPU seconds of one process on this shared machine "
+                  f"(load average {os.getloadavg()[0]:.1f} on 2 cores at the end). A ROM is the two records "
+                  f"(3211 training and held-out multisine, {ROM_RECORD_STEPS} steps) plus the steady base flow "
+                  f"(at most {STEADY_MAX_ITERATIONS} iterations on the grid, each about one inner iteration, plus "
+                  "the coarser levels of the sequence): the estimate is records x CPU per step + "
+                  f"{STEADY_MAX_ITERATIONS} x CPU per inner iteration.", "",
+                  "| grid | cells | steps | CPU per step [s] | mean inner iterations | started from | "
+                  "ROM estimate [CPU min] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for c in costs:
+            estimate = ROM_RECORD_STEPS * c[3] + STEADY_MAX_ITERATIONS * c[3] / c[4]
+            lines.append(f"| {c[0]} | {c[1]} | {c[2]} | {c[3]:.3f} | {c[4]:.1f} | {c[5]} | {estimate / 60:.0f} |")
     _fragment("50_grid", "\n".join(lines))
 
 
@@ -375,6 +450,7 @@ def main(argv=None):
     roms.add_argument("--flaps", nargs="+", default=["plain"])
     roms.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     roms.add_argument("--preset", default=None)
+    roms.add_argument("--workers", type=int, default=1, help="parallel worker processes (cases at a time)")
     roms.set_defaults(run=train_roms)
     harm = sub.add_parser("harmonic", help="Euler against possio, harmonic motion")
     harm.add_argument("--grid", default="G1")
@@ -398,6 +474,8 @@ def main(argv=None):
     grid.add_argument("--grids", nargs="+", default=["G0", "G1", "G2", "G3"])
     grid.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.85])
     grid.add_argument("--preset", default=None)
+    grid.add_argument("--cost-steps", type=int, default=0, help="measure the CPU cost of this many training steps")
+    grid.add_argument("--cost-grids", nargs="+", default=["G1", "G2", "G3"])
     grid.set_defaults(run=grid_study)
     every = sub.add_parser("all", help="every section in turn (trains the plain-flap G1 ROMs first)")
     every.set_defaults(run=lambda _: [main(section) for section in (
