@@ -365,7 +365,7 @@ LOW_MACH_ITERATIONS = 1500
 
 def section_low_mach(args):
     """Steady convergence from free stream at low Mach (alpha 0, G0 unless --grid): the residual
-    smoothing across the grid lines on (the scheme from Mach 0.4 up) and off (below 0.4)."""
+    smoothing across the grid lines on (the scheme from Mach 0.5 up) and off (below 0.5)."""
     from flutter_sim.aero.euler.grid import make_grid
     from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings
     grid = make_grid(args.grid)
@@ -389,8 +389,8 @@ def section_low_mach(args):
              f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, "
              f"{LOW_MACH_ITERATIONS} iterations, default CFL 4 and smoothing 0.4; relative RMS density residual. "
              "Smoothing across the grid lines (wall to far field) lets an acoustic mode grow below Mach 0.5; "
-             "`SchemeSettings.for_mach` leaves it out below Mach 0.4 (`NORMAL_SMOOTHING_MIN_MACH`), where the "
-             "growth is fast, and keeps the scheme (and every cached result) unchanged from 0.4 up.", "",
+             "`SchemeSettings.for_mach` leaves it out below Mach 0.5 (`NORMAL_SMOOTHING_MIN_MACH`; at 0.4 the G1 base flow of a ROM did not converge with it), where the "
+             "growth is fast or marginal, and keeps the scheme (and every cached result) unchanged from 0.5 up.", "",
              "| grid | Mach | smoothing | lowest residual, first 500 it. | residual at the end | iterations | CPU [s] |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]:.1e} | {r[4]:.1e} | {r[5]} | {r[6]:.0f} |" for r in rows]

@@ -77,7 +77,7 @@ def test_divergence_names_mach_grid_and_iteration(g0):
 
 def test_low_mach_converges_without_normal_smoothing_and_diverges_with_it(g0):
     # The measured cause of the Mach 0.3 divergence (solver.py's low-Mach note): smoothing across
-    # the grid lines lets an acoustic mode grow. The default below Mach 0.4 does not smooth there.
+    # the grid lines lets an acoustic mode grow. The default below Mach 0.5 does not smooth there.
     default = EulerFlow(g0, 0.3, 0.0)
     assert default.scheme.normal_smoothing == 0.0
     history = default.solve_steady(max_iterations=1500, residual_drop=1e-12)
@@ -88,10 +88,11 @@ def test_low_mach_converges_without_normal_smoothing_and_diverges_with_it(g0):
     assert history[-1] > 0.1 * history[0] and history[-1] > 30 * history[:500].min()
 
 
-def test_scheme_from_mach_0_4_up_keys_the_caches_as_before():
-    # Cache keys of every result from Mach 0.4 up (the cached Euler ROMs) are unchanged.
+def test_scheme_from_mach_0_5_up_keys_the_caches_as_before():
+    # Cache keys of every result from Mach 0.5 up (the cached Euler ROMs) are unchanged.
     before = {"k2": 0.5, "k4": 1.0 / 32.0, "cfl": 4.0, "smoothing": 0.4}
     assert SchemeSettings().as_dict() == before
-    for mach in (0.4, 0.5, 0.9):
+    for mach in (0.5, 0.7, 0.9):
         assert SchemeSettings.for_mach(mach) == SchemeSettings()
-    assert SchemeSettings.for_mach(0.3).as_dict() == dict(before, normal_smoothing=0.0)
+    for mach in (0.3, 0.4):
+        assert SchemeSettings.for_mach(mach).as_dict() == dict(before, normal_smoothing=0.0)

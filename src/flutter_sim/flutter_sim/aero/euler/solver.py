@@ -16,7 +16,9 @@ iterations at Mach 0.3, x2.8 at 0.35, x1.6 at 0.4, decaying at 0.5. Neither CFL 
 boundary closures of the smoothing stop it; smoothing around the airfoil only converges
 (Mach 0.3: 4e-5 in 1500 iterations where both directions reach non-finite values at 3550).
 `SchemeSettings.for_mach` therefore switches the normal smoothing off below
-`NORMAL_SMOOTHING_MIN_MACH` (from 0.4 up the scheme, and every cached result, is unchanged).
+`NORMAL_SMOOTHING_MIN_MACH` = 0.5 (from 0.5 up the scheme, and every cached result, is unchanged;
+at Mach 0.4 the G1 base flow did not converge either: 1.8 x its first residual after 12,000
+iterations, and its ROM's held-out NRMSE was 42 %).
 """
 from dataclasses import dataclass, asdict
 
@@ -29,7 +31,7 @@ from .grid import make_grid, GRID_LEVELS
 
 GAMMA = kernels.GAMMA
 # Below this free-stream Mach number the default scheme does not smooth across the grid lines.
-NORMAL_SMOOTHING_MIN_MACH = 0.4
+NORMAL_SMOOTHING_MIN_MACH = 0.5
 # The point-vortex far-field correction is centred at the quarter chord.
 VORTEX_CENTRE = (0.25, 0.0)
 
