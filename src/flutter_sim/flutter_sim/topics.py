@@ -123,7 +123,9 @@ class Topic:
         return getattr(importlib.import_module(f"{package}.msg"), type_)
 
 
-LOOP_QOS = QosSpec(reliability="reliable", durability="volatile", depth=100)
+# Deep enough that a recorder descheduled for a while (two cores, three processes) loses
+# nothing of a lock-step run: the writer keeps the last 1000 samples (about 0.5 s of steps).
+LOOP_QOS = QosSpec(reliability="reliable", durability="volatile", depth=1000)
 
 MEASUREMENT = Topic("/flutter/measurement", "flutter_msgs/msg/AeroelasticMeasurement", LOOP_QOS)
 FLAP_COMMAND = Topic("/flutter/flap_command", "flutter_msgs/msg/FlapCommand", LOOP_QOS)
