@@ -227,17 +227,26 @@ def test_controller_chosen_by_parameter_closes_the_loop(graph_run):
     assert np.max(np.abs(states - offline.state)) <= 1e-12
 
 
-def test_user_controller_answering_nan_ends_the_run_with_one_line_and_a_finalized_bag(bag_root, user_module_dir):
-    bag_dir = str(bag_root / "nan_burst")
+def failed_run(bag_dir, controller):
+    """The one-line message of a run its controller ends (RunFailed) and the finalized bag."""
     with pytest.raises(RunFailed) as failure:
-        run_scenario(SHORT, bag_dir, controller={"controller": "user_controllers:NanBurst"})
+        run_scenario(SHORT, bag_dir, controller={"controller": controller})
     message = str(failure.value)
     assert "\n" not in message
+    return message, read_bag(bag_dir)
+
+
+def assert_answered_until(bag, step):
+    """Steps 0..step-1 were answered; nothing was sent for ``step``, and the plant went no further."""
+    assert sorted(m.step for _, m in bag["/flutter/flap_command"]) == list(range(step))
+    assert max(m.step for _, m in bag["/flutter/measurement"]) == step
+
+
+def test_user_controller_answering_nan_ends_the_run_with_one_line_and_a_finalized_bag(bag_root, user_module_dir):
+    bag_dir = str(bag_root / "nan_burst")
+    message, bag = failed_run(bag_dir, "user_controllers:NanBurst")
     assert "controller 'nan_burst' failed at step 10: returned nan" in message, message
-    bag = read_bag(bag_dir)   # finalized: the independent reader finds its summary
-    # Steps 0..9 were answered; nothing was sent for step 10, and the plant went no further.
-    assert sorted(m.step for _, m in bag["/flutter/flap_command"]) == list(range(10))
-    assert max(m.step for _, m in bag["/flutter/measurement"]) == 10
+    assert_answered_until(bag, 10)
     assert not events(bag, "end")
     with open(bag_dir + ".controller.log", encoding="utf-8") as log:
         assert "failed at step 10" in log.read()
@@ -279,17 +288,11 @@ def test_shell_wrapped_external_controller_leaves_no_process_behind(tmp_path):
 
 def test_killed_controller_ends_the_run_before_a_step_timeout_with_one_line(bag_root, user_module_dir):
     bag_dir = str(bag_root / "killed")
-    with pytest.raises(RunFailed) as failure:
-        # The default step timeout (1 s): the death is seen from the process exit, not from
-        # a missed step.
-        run_scenario(SHORT, bag_dir, controller={"controller": "user_controllers:DiesAtStep100"})
-    message = str(failure.value)
-    assert "\n" not in message
+    # The default step timeout (1 s): the death is seen from the process exit, not from a missed step.
+    message, bag = failed_run(bag_dir, "user_controllers:DiesAtStep100")
     assert "controller 'user_controllers:DiesAtStep100' killed by SIGKILL at step 100" in message, message
     assert bag_dir + ".controller.log" in message and os.path.exists(bag_dir + ".controller.log")
-    bag = read_bag(bag_dir)
-    assert sorted(m.step for _, m in bag["/flutter/flap_command"]) == list(range(100))
-    assert max(m.step for _, m in bag["/flutter/measurement"]) == 100
+    assert_answered_until(bag, 100)
     # Stopped before the first step timeout would have fired: no step was missed.
     assert not events(bag, "missed_step") and not events(bag, "end")
 

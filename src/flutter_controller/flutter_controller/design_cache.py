@@ -18,7 +18,6 @@ import functools
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 
 import numpy as np
@@ -101,8 +100,7 @@ def design_key(name, model, v_star, dt, outputs, options):
 
 def cache_path(key, directory=None):
     """Path of the artifact of `key` (it may not exist yet)."""
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    return os.path.join(directory or cache_dir(), f"compensator-{digest}.npz")
+    return os.path.join(directory or cache_dir(), f"compensator-{rom_module.key_digest(key)}.npz")
 
 
 def save(compensator, key, path):
@@ -111,12 +109,8 @@ def save(compensator, key, path):
               "design_speed": compensator.design_speed, "dt": compensator.dt, "info": compensator.info}
     arrays = {f"{form}_{m}": matrix for form in ("continuous", "discrete")
               for m, matrix in zip(MATRICES, getattr(compensator, form))}
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz")
-    with os.fdopen(fd, "wb") as stream:
-        np.savez(stream, header=np.array(json.dumps(header, default=_json_value)), **arrays)
-    os.replace(tmp, path)
+    rom_module.write_atomically(
+        path, lambda stream: np.savez(stream, header=np.array(json.dumps(header, default=_json_value)), **arrays))
 
 
 def load(path, detail=None):

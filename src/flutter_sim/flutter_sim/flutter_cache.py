@@ -14,7 +14,6 @@ import functools
 import hashlib
 import json
 import os
-import tempfile
 
 
 from . import rom as rom_module
@@ -61,8 +60,7 @@ def flutter_key(model, speed_range):
 
 def cache_path(key, directory=None):
     """Path of the artifact of `key` (it may not exist yet)."""
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    return os.path.join(directory or cache_dir(), f"flutter-{digest}.json")
+    return os.path.join(directory or cache_dir(), f"flutter-{rom_module.key_digest(key)}.json")
 
 
 def _load(path):
@@ -80,12 +78,8 @@ def _load(path):
 
 
 def _save(key, result, path):
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".json")
-    with os.fdopen(fd, "w") as stream:
-        json.dump({"key": key, "result": None if result is None else result.as_dict()}, stream)
-    os.replace(tmp, path)
+    text = json.dumps({"key": key, "result": None if result is None else result.as_dict()})
+    rom_module.write_atomically(path, lambda stream: stream.write(text.encode()))
 
 
 def cached_open_loop_flutter(model, speed_range, search, directory=None):

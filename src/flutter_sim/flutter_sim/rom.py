@@ -339,12 +339,7 @@ class AeroROM:
                   "settings": self.settings}
         arrays = {"arma_a": self.arma_a, "arma_b": self.arma_b, "validation_nrmse": self.validation_nrmse,
                   "order_errors": self.order_errors, **{f"record_{k}": v for k, v in self.records.items()}}
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz")
-        with os.fdopen(fd, "wb") as stream:
-            np.savez(stream, header=np.array(json.dumps(header)), **arrays)
-        os.replace(tmp, path)
+        write_atomically(path, lambda stream: np.savez(stream, header=np.array(json.dumps(header)), **arrays))
         return path
 
     @classmethod
@@ -476,6 +471,22 @@ def _cache_settings(source, settings, channel=None):
     return key
 
 
+def key_digest(key):
+    """SHA-256 (hex, 20 characters) of a JSON-ready key: the file name of its cache artifact."""
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def write_atomically(path, write):
+    """Create ``path`` whole or not at all: ``write(binary_stream)`` into a temporary file beside it,
+    then rename (the one way every cache artifact is written)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=os.path.splitext(path)[1])
+    with os.fdopen(fd, "wb") as stream:
+        write(stream)
+    os.replace(tmp, path)
+
+
 def rom_identity(rom):
     """What identifies a ROM's numbers (a JSON-ready dict): its cache settings and a SHA-256 of its
     ARMA coefficients (the key of artifacts derived from it: designs, flutter points)."""
@@ -506,8 +517,7 @@ def cache_path(source, settings=TrainingSettings(), directory=None, channel=None
     """
     # Canonical JSON form: what a saved header reads back as.
     key_settings = json.loads(json.dumps(_cache_settings(source, settings, channel), sort_keys=True, default=float))
-    digest = hashlib.sha256(json.dumps(key_settings, sort_keys=True).encode()).hexdigest()[:20]
-    return os.path.join(directory or cache_dir(), f"rom-{digest}.npz"), key_settings
+    return os.path.join(directory or cache_dir(), f"rom-{key_digest(key_settings)}.npz"), key_settings
 
 
 def cached_rom(source, settings=TrainingSettings(), directory=None, rebuild=False, channel=None):

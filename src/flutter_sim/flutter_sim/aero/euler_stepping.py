@@ -29,6 +29,7 @@ import numpy as np
 from flutter_sim.errors import InputError
 
 from .source import Motion, check_motion_step
+from .stepping import commit_motion
 from .vortex import _hermite_substeps
 
 # Finite-difference step of the load Jacobian in each entry of the end point [xi, d xi/ds]:
@@ -157,12 +158,6 @@ class EulerStepper:
         check_motion_step(self.source, motion)
         if abs(self.ds - self.source.ds) > 1e-9 * self.source.ds or self.substeps != self.source.steps_per_sample:
             raise InputError("step_motion needs the stepper at the source's ds and steps_per_sample")
-        states = np.hstack([motion.displacement, motion.rate])
-        if np.any(states[0] != 0.0):
-            raise InputError("step_motion needs a motion at rest at its first sample")
-        self.reset()
-        loads = np.zeros((motion.n_samples, 3))
-        loads[0] = self.rest_loads
-        for n in range(1, motion.n_samples):
-            loads[n] = self.commit(states[n - 1], states[n])
+        loads = commit_motion(self, motion)
+        loads[0] = self.rest_loads   # set by the reset inside
         return loads

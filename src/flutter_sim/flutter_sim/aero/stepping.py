@@ -301,11 +301,18 @@ class VortexStepper:
         `simulate` one step at a time (the quintic one would need the accelerations)."""
         if self.interpolation != "cubic":
             raise InputError("step_motion needs the cubic interpolation (a Motion has no accelerations)")
-        states = np.hstack([motion.displacement, motion.rate])
-        if np.any(states[0] != 0.0):
-            raise InputError("step_motion needs a motion at rest at its first sample")
-        self.reset()
-        loads = np.zeros((motion.n_samples, 3))
-        for n in range(1, motion.n_samples):
-            loads[n] = self.commit(states[n - 1], states[n])
-        return loads
+        return commit_motion(self, motion)
+
+
+def commit_motion(stepper, motion):
+    """Loads (n, 3) of `motion` (at rest at its first sample, whose row is left 0) from
+    ``stepper.commit`` sample by sample after ``stepper.reset()``: what a stepper's
+    ``step_motion`` runs once it has checked the motion fits it."""
+    states = np.hstack([motion.displacement, motion.rate])
+    if np.any(states[0] != 0.0):
+        raise InputError("step_motion needs a motion at rest at its first sample")
+    stepper.reset()
+    loads = np.zeros((motion.n_samples, 3))
+    for n in range(1, motion.n_samples):
+        loads[n] = stepper.commit(states[n - 1], states[n])
+    return loads
