@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from flutter_sim.aero.euler.grid import make_grid
-from flutter_sim.aero.euler.motion import SectionKinematics
-from flutter_sim.aero.euler.solver import EulerFlow
+from flutter_sim.aero.euler.motion import SectionKinematics, flap_blending, flap_deformed_nodes
+from flutter_sim.aero.euler.solver import EulerFlow, grid_metrics
 from flutter_sim.aero.euler.unsteady import UnsteadyRun
 from flutter_sim.errors import InputError
 
@@ -17,8 +17,8 @@ def _bdf2_density_residual(run, flow):
     return ((spatial + temporal) / flow.vol)[:, 2:-2]
 
 
-@pytest.mark.parametrize("order", [1, 3])
-def test_free_stream_preserved_on_moving_and_deforming_grid(order):
+@pytest.mark.parametrize("order, flap_deg", [(1, 10.0), (3, 10.0), (4, 30.0)])
+def test_free_stream_preserved_on_moving_and_deforming_grid(order, flap_deg):
     """100 BDF2 steps of large pitch, plunge and flap motion (rigid + deforming ALE grid):
     the uniform flow's density residual stays at round-off away from the wall and far field."""
     flow = EulerFlow(make_grid("G0"), 0.5, 0.0)
@@ -26,7 +26,7 @@ def test_free_stream_preserved_on_moving_and_deforming_grid(order):
     worst = 0.0
     for n in range(1, 101):
         s = 0.05 * n
-        xi = np.array([0.05 * np.sin(0.7 * s), np.radians(5.0) * np.sin(s), np.radians(10.0) * np.sin(1.3 * s)])
+        xi = np.array([0.05 * np.sin(0.7 * s), np.radians(5.0) * np.sin(s), np.radians(flap_deg) * np.sin(1.3 * s)])
         run._set_motion(xi, np.zeros(3))
         worst = max(worst, np.abs(_bdf2_density_residual(run, flow)).max())
         # advance the levels (the state stays uniform: this isolates the geometric terms)
@@ -38,6 +38,25 @@ def test_free_stream_preserved_on_moving_and_deforming_grid(order):
     flow.gi[:] = 0.0
     flow.gj[:] = 0.0
     assert np.abs(_bdf2_density_residual(run, flow)).max() > 1e-6
+
+
+@pytest.mark.parametrize("grid_name", ["G0", "G1"])
+@pytest.mark.parametrize("order", [1, 4])
+def test_large_flap_deflection_keeps_every_cell_area_positive(grid_name, order):
+    """+-30 deg of plain flap and of morph4 (which folded 2 trailing-edge cells of G0 at 23-25
+    deg when each node was carried by its wall node's displacement): every cell keeps more
+    than 20 % of its rest area (measured, both grids: plain 0.61 (G0) and 0.23 (G1), the
+    hinge's wall cells; morph4 0.69), and the wall nodes sit exactly where the kinematics
+    put them."""
+    grid = make_grid(grid_name)
+    kin = SectionKinematics(-0.4, 0.6, order)
+    rest_area = grid_metrics(grid.x, grid.y)[4]
+    blend = flap_blending(grid.x, grid.y)
+    for beta in np.radians([30.0, -30.0]):
+        x, y = flap_deformed_nodes(kin, grid.x, grid.y, blend, beta)
+        assert (grid_metrics(x, y)[4] / rest_area).min() > 0.2
+        xw, yw = kin.displaced(grid.x[:, 0], grid.y[:, 0], (0.0, 0.0, beta))
+        assert np.abs(x[:, 0] - xw).max() < 1e-14 and np.abs(y[:, 0] - yw).max() < 1e-14
 
 
 def test_transpiration_agrees_with_ale_for_a_small_pitch_ramp():

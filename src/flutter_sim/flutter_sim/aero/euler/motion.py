@@ -96,6 +96,42 @@ def flap_blending(x, y, radius=1.0):
     return 0.5 + 0.5 * np.cos(np.pi * t)
 
 
+def flap_deformed_nodes(kinematics, x0, y0, blend, beta):
+    """Nodes (ni, nj + 1) of the rest grid (x0, y0) deformed by the flap deflection beta.
+
+    The wall nodes (j = 0, where `blend` is 1) move exactly as `SectionKinematics.displaced`
+    moves them; the interior follows with the weight `blend` (`flap_blending`):
+
+    * plain flap (order 1): each node is carried by its wall node's displacement along its
+      grid line (the flap's rotation is rigid on the flap, so neighbouring lines move alike
+      except at the hinge, where the wall itself sets the limit: the lower surface aft of the
+      hinge runs into the fixed one when t sin(beta) exceeds the wall spacing, about 40 deg on
+      G1);
+    * morphing flap (order n >= 2): the node moves down by the camber line at its own
+      abscissa, y -= blend l tan(beta) xi^n with xi = (x - x_h)/l clipped to [0, 1] (constant
+      aft of the trailing edge), a vertical shear whose Jacobian 1 - l tan(beta) xi^n d(blend)/dy
+      does not involve the camber's steep slope (n tan(beta) at the trailing edge). Carrying the
+      wall node's displacement instead folds the trailing-edge cells, where the O-grid lines fan
+      out from the wall nearly tangentially (2 cells at 23-25 deg of morph4 on G0).
+
+    Parameters
+    ----------
+    kinematics : SectionKinematics
+    x0, y0 : ndarray (ni, nj + 1)
+        Rest grid nodes.
+    blend : ndarray (ni, nj + 1)
+        Weight of the wall displacement at each node (1 on the wall).
+    beta : float
+        Flap deflection [rad].
+    """
+    if kinematics.order == 1:
+        xw0, yw0 = x0[:, 0], y0[:, 0]
+        xf_wall, yf_wall = kinematics.displaced(xw0, yw0, (0.0, 0.0, beta))
+        return x0 + blend * (xf_wall - xw0)[:, None], y0 + blend * (yf_wall - yw0)[:, None]
+    xi_f = np.clip((x0 - kinematics.x_hinge) / kinematics.flap_length, 0.0, 1.0)
+    return x0.copy(), y0 - blend * (kinematics.flap_length * np.tan(beta)) * xi_f**kinematics.order
+
+
 def swept_face_areas(x0, y0, x1, y1):
     """Areas swept by the faces when nodes move linearly from (x0, y0) to (x1, y1).
 

@@ -14,8 +14,10 @@ Motion modes:
   pressure on the displaced faces. Valid for small motions; the fast option.
 * ``ale``: the grid moves rigidly with pitch and plunge and deforms with the flap (plain: the
   flap surface rotates about the hinge; morphing: the camber line is added), interior nodes
-  following their wall node with a raised-cosine weight over one chord of arc length along
-  the grid line. Face grid-velocity fluxes g = (3 A_{n,n+1} - A_{n-1,n}) / (2 dt) from the
+  following with a raised-cosine weight over one chord of arc length along the grid line
+  (`motion.flap_deformed_nodes`: plain, the wall node's displacement; morphing, the camber
+  line at the node's own abscissa, which keeps large deflections from folding cells).
+  Face grid-velocity fluxes g = (3 A_{n,n+1} - A_{n-1,n}) / (2 dt) from the
   exactly swept areas A, so the discrete geometric conservation law of BDF2 holds:
   (3 V^{n+1} - 4 V^n + V^{n-1}) / (2 dt) = sum of g over the cell's faces (free stream is
   preserved to round-off on moving and deforming grids).
@@ -31,7 +33,7 @@ import numpy as np
 from flutter_sim.errors import InputError
 
 from .kernels import GAMMA
-from .motion import SEMICHORD, SectionKinematics, flap_blending, swept_face_areas
+from .motion import SEMICHORD, SectionKinematics, flap_blending, flap_deformed_nodes, swept_face_areas
 
 
 @dataclass(frozen=True)
@@ -94,10 +96,8 @@ class UnsteadyRun:
 
     def _ale_nodes(self, xi):
         h_over_b, alpha, beta = xi
-        # flap deformation of the rest grid, carried from each wall node along its grid line
-        xf_wall, yf_wall = self.kin.displaced(self.xw0, self.yw0, (0.0, 0.0, beta))
-        x = self.x0 + self.blend * (xf_wall - self.xw0)[:, None]
-        y = self.y0 + self.blend * (yf_wall - self.yw0)[:, None]
+        # flap deformation of the rest grid (motion.flap_deformed_nodes)
+        x, y = flap_deformed_nodes(self.kin, self.x0, self.y0, self.blend, beta)
         # rigid pitch and plunge of the whole grid
         ca, sa = np.cos(alpha), np.sin(alpha)
         dx = x - self.kin.x_ea
