@@ -9,15 +9,18 @@ Sections (the first argument):
   units of omega_f, the largest pitch difference over the peak, and the ROM's own error against
   the solver at the flutter frequency (the yardstick). Writes ``full_vs_rom.csv`` and one PNG
   of the time histories per case into OUT_DIR.
-* ``euler [--grid G0] [--small-mach 0.5] [--mach 0.8] [--ratios ...] [--flaps plain morph4]``:
-  writes docs/validation/full_order.md (+ PNGs, CSV) from two studies on the Euler source:
-  (1) small amplitude, transpiration, Mach 0.5: ROM plant against full plant, open loop and
-  LQG, below and above v*_f; (2) large amplitude, ALE (the grid moves and deforms with the
-  motion), transonic Mach: a 100 deg/s pitch-rate kick, open loop (limit cycle or unbounded
-  growth, against speed) and the LQG designed on the (transpiration) ROM at the plant speed
-  with the actuator limits (+-15 deg, 300 deg/s), per flap: the speed range where the
-  ROM-designed law holds on the full plant. Every case is saved under
-  docs/validation/full_order/cases/ when done, so a rerun resumes (``--redo`` recomputes).
+* ``euler [--grid G1] [--small-grid G0] [--small-mach 0.5] [--mach 0.8] [--ratios ...]
+  [--flaps plain morph4]``: writes docs/validation/full_order.md (+ PNGs, CSV) from the
+  quality of the ALE mesh deformation (smallest cell area against flap angle, G0 and G1) and
+  two studies on the Euler source: (1) small amplitude, transpiration, Mach 0.5, on
+  --small-grid: ROM plant against full plant, open loop and LQG, below and above v*_f;
+  (2) large amplitude, ALE (the grid moves and deforms with the motion), transonic Mach, on
+  --grid: a 100 deg/s pitch-rate kick, open loop (limit cycle or unbounded growth, against
+  speed; --long-ratios runs of --long-duration for the limit-cycle amplitude) and the LQG
+  designed on the (transpiration) ROM at the plant speed with the actuator limits (+-15 deg,
+  300 deg/s), per flap: the speed range where the ROM-designed law holds on the full plant.
+  Every case is saved under docs/validation/full_order/cases/ when done (with its CPU time
+  and the solver settings it ran with), so a rerun resumes (``--redo`` recomputes).
 
 Usage: .venv/bin/python scripts/full_plant_comparison.py vortex [OUT_DIR] [--ratios ...]
        nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler [options]
@@ -50,6 +53,9 @@ LARGE_KICK_DEG_S = 100.0
 # here); classes by the rate of its change from the first window to the last.
 ENVELOPE_WINDOW_S = 0.12
 STEADY_RATE_PER_S = 0.5
+# A limit cycle has settled when its envelope changes by less than this rate (1.2 % per window).
+SETTLED_RATE_PER_S = 0.1
+MESH_ANGLES_DEG = (10, 20, 25, 30, 35, 40)
 
 
 def growth_and_frequency(result, after_s=0.1):
@@ -135,6 +141,16 @@ def _full_plant(scenario, motion):
     return FullOrderPlant(model, v_star, EulerStepper(source, aerodynamic_step(model.params, v_star, config.dt_s)), config)
 
 
+def _git_commit():
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def _case_metrics(time_s, state, applied, limit_rad, rate_limit_rad_s):
     """Envelope metrics of a run: max |alpha| over windows of ENVELOPE_WINDOW_S (longer than
     the flutter period): the first after 0.05 s, the last two; the late rate is
@@ -172,7 +188,9 @@ def _classify(metrics, status):
         return "grows"
     if metrics["final_envelope_deg"] < 0.5 * metrics["first_envelope_deg"]:
         return "decays"
-    return f"bounded, {metrics['final_envelope_deg']:.2f} deg"
+    settled = ("settled" if abs(rate) < SETTLED_RATE_PER_S else
+               f"not settled at {metrics['simulated_s']:.3g} s")
+    return f"bounded, {metrics['final_envelope_deg']:.2f} deg ({settled})"
 
 
 def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
@@ -191,6 +209,8 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     from flutter_sim.scenario import build_plant
 
     plant = _RecordingPlant(build_plant(scenario) if plant_kind == "rom" else _full_plant(scenario, motion))
+    solver = plant.plant.stepper.settings()["source"] if plant_kind == "full" else {}
+    inner = plant.plant.stepper.run.inner_counts if plant_kind == "full" else []
     status, start = "ok", time.process_time()
     try:
         simulate(scenario, controller, plant=plant, progress=True)
@@ -203,6 +223,8 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
     record = {"key": key, "flap": scenario.flap, "speed_ratio": scenario.speed_ratio, "controller": controller_name,
               "plant": plant_kind, "motion": motion, "mach": scenario.mach, "grid": scenario.aero_grid,
               "v_star": plant_speed(scenario), "status": status, "cpu_s": cpu,
+              "solver": json.dumps({k: solver[k] for k in ("version", "dual_time", "scheme") if k in solver}),
+              "commit": _git_commit(), "mean_inner": float(np.mean(inner)) if len(inner) else 0.0,
               **_case_metrics(time_s, state, applied, limit, rate_limit)}
     record["verdict"] = _classify(record, status)
     os.makedirs(CASES, exist_ok=True)
@@ -212,13 +234,13 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
 
 def _small_amplitude(args, bar):
     """ROM vs full plant at Mach args.small_mach, transpiration, 5 deg/s kick, 0.4 s."""
-    base = Scenario(aero="euler", mach=args.small_mach, aero_grid=args.grid, duration_s=0.4).quiet()
+    base = Scenario(aero="euler", mach=args.small_mach, aero_grid=args.small_grid, duration_s=0.4).quiet()
     model, flutter = scenario_model(base), open_loop_flutter(base)
     omega_f = flutter.frequency_ratio * model.params.omega_alpha
     nrmse = float(np.max(model.rom.validation_nrmse))
-    lines = [f"## Small amplitude: ROM plant against full plant (Euler {args.grid}, Mach {args.small_mach:g}, "
+    lines = [f"## Small amplitude: ROM plant against full plant (Euler {args.small_grid}, Mach {args.small_mach:g}, "
              "transpiration)", "",
-             f"Open-loop v*_f of the {args.grid} ROM {flutter.flutter_speed:.4f} (omega_f/omega_alpha "
+             f"Open-loop v*_f of the {args.small_grid} ROM {flutter.flutter_speed:.4f} (omega_f/omega_alpha "
              f"{flutter.frequency_ratio:.3f}); 5 deg/s pitch-rate kick, 0.4 s, quiet sensors, actuator limits on. "
              f"Yardstick: the ROM's largest held-out NRMSE ({100 * nrmse:.2f} %) x omega_f = {nrmse * omega_f:.3f} 1/s "
              "(a relative load error e moves a root by about e |lambda|).", "",
@@ -229,7 +251,7 @@ def _small_amplitude(args, bar):
             scenario = base.with_changes(speed_ratio=ratio)
             runs = {}
             for kind in ("rom", "full"):
-                key = f"small_{args.grid}_M{args.small_mach:g}_{ratio:g}_{controller}_{kind}"
+                key = f"small_{args.small_grid}_M{args.small_mach:g}_{ratio:g}_{controller}_{kind}"
                 runs[kind] = _run_case(key, scenario, controller, kind, "transpiration", args.redo)
                 bar.update()
             (rom_record, t, rom_state, _), (full_record, _, full_state, _) = runs["rom"], runs["full"]
@@ -240,6 +262,61 @@ def _small_amplitude(args, bar):
             lines.append(f"| {ratio:g} | {controller} | {rates[0][0]:+.3f} | {rates[1][0]:+.3f} | "
                          f"{abs(rates[1][0] - rates[0][0]):.3f} | {rates[0][1]:.1f} / {rates[1][1]:.1f} | "
                          f"{100 * diff:.1f} % | {full_record['cpu_s']:.0f} |")
+    return lines
+
+
+def _mesh_quality():
+    """Smallest cell area over its rest area against flap angle (both signs), G0 and G1: the
+    interior carried by each wall node's displacement (the deformation before the fix, still
+    the plain flap's) against `motion.flap_deformed_nodes` (the one the ALE runs use)."""
+    from flutter_sim.aero.euler.grid import make_grid
+    from flutter_sim.aero.euler.motion import SectionKinematics, flap_blending, flap_deformed_nodes
+    from flutter_sim.aero.euler.solver import grid_metrics
+    from flutter_sim.scenario import scenario_parameters
+
+    params = scenario_parameters(Scenario())
+    lines = ["## ALE mesh deformation: smallest cell area against flap angle", "",
+             "Smallest ratio of a cell's area to its rest area over the grid, the worse of +-beta (the flap "
+             f"deformation alone; pitch and plunge move the grid rigidly). a = {params.a:g}, c = {params.hinge_c:g}. "
+             "*Carried*: every node moved by its wall node's displacement times the raised-cosine weight "
+             "(one chord of arc length along its grid line): the deformation before the fix, kept for the plain flap. "
+             "*Now*: `motion.flap_deformed_nodes`, for a morphing flap the camber line at the node's own abscissa "
+             "(a vertical shear: its Jacobian does not involve the camber's slope, which is "
+             "n tan(beta) at the trailing edge, where the O-grid lines leave the wall nearly tangentially). "
+             "Below 0: folded cells (the run stops).", "",
+             "| grid | flap | deformation | " + " | ".join(f"{a} deg" for a in MESH_ANGLES_DEG) + " |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in MESH_ANGLES_DEG) + " |"]
+    wall_layer = {}
+    for name in ("G0", "G1"):
+        grid = make_grid(name)
+        rest = grid_metrics(grid.x, grid.y)[4]
+        blend = flap_blending(grid.x, grid.y)
+        for flap, order in (("plain", 1), ("morph4", 4)):
+            kin = SectionKinematics(params.a, params.hinge_c, order)
+
+            def carried(beta):
+                xf, yf = kin.displaced(grid.x[:, 0], grid.y[:, 0], (0.0, 0.0, beta))
+                return grid.x + blend * (xf - grid.x[:, 0])[:, None], grid.y + blend * (yf - grid.y[:, 0])[:, None]
+
+            def now(beta):
+                return flap_deformed_nodes(kin, grid.x, grid.y, blend, beta)
+
+            for label, nodes in (("carried", carried), ("now", now)):
+                if flap == "plain" and label == "now":
+                    continue   # the same deformation
+                ratios = [min(float((grid_metrics(*nodes(sign * math.radians(angle)))[4] / rest).min())
+                              for sign in (1.0, -1.0)) for angle in MESH_ANGLES_DEG]
+                lines.append(f"| {name} | {flap} | {label if flap != 'plain' else 'carried (= now)'} | "
+                             + " | ".join(f"{r:+.3f}" for r in ratios) + " |")
+        # the plain flap's wall layer alone (the cells on the airfoil), G1 at 30 and 40 deg
+        kin = SectionKinematics(params.a, params.hinge_c, 1)
+        wall_layer[name] = [min(float((grid_metrics(*flap_deformed_nodes(kin, grid.x, grid.y, blend, sign * math.radians(a)))[4]
+                                       / rest)[:, 0].min()) for sign in (1.0, -1.0)) for a in (30, 40)]
+    lines += ["", "The plain flap's smallest area ratio is close to that of its wall cells (the wall layer alone: "
+              + "; ".join(f"{name} {w[0]:.3f} at 30 deg, {w[1]:.3f} at 40 deg" for name, w in wall_layer.items())
+              + "; on G1 the hinge's cells): there the lower surface aft of the hinge, rotating about the hinge on the chord line, runs into the fixed "
+              "surface ahead of it once t sin(beta) exceeds the wall spacing. That is the plain flap's kinematics, "
+              "not the interior deformation."]
     return lines
 
 
@@ -293,19 +370,32 @@ def _large_tables(args, records):
              f"Verdict: grows (rate > {STEADY_RATE_PER_S:g} 1/s), decays (last envelope below half the first), "
              "else bounded; the ROM plant is linear (the actuator limits are its only nonlinearity). Largest: "
              "max |alpha| over the run.", "",
+             f"A long open-loop run has *settled* when |rate| < {SETTLED_RATE_PER_S:g} 1/s. CPU: process time of the "
+             "run itself (the steady flow, the ROM, the LQG design and the Jacobian are set up before it), at nice 19 "
+             "on a shared 2-core machine; inner: pseudo-time iterations per BDF2 step of the committed steps, on average "
+             "(at max_inner, every step stopped at the cap before its residual had dropped by inner_drop).", "",
              "| flap | v* / v*_f | v* | controller | plant | run [s] | envelope first / last, largest [deg] | rate [1/s] "
-             "| max flap [deg] | steps at the angle / rate limit | verdict | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| max flap [deg] | steps at the angle / rate limit | verdict | CPU [s] | inner |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
+        inner = f"{r['mean_inner']:.1f}" if r.get("mean_inner") else "-"
         lines.append(f"| {r['flap']} | {r['speed_ratio']:g} | {r['v_star']:.4f} | {r['controller']} | {r['plant']} | "
                      f"{r['simulated_s']:.3g} | "
                      f"{r['first_envelope_deg']:.3f} / {r['final_envelope_deg']:.3f}, {r['max_pitch_deg']:.3f} | "
                      f"{r['late_rate_per_s']:+.2f} | "
                      f"{r['max_flap_deg']:.2f} | {100 * r['saturated_fraction']:.0f} / {100 * r['rate_limited_fraction']:.0f} % | "
-                     f"{r['verdict']} | {r['cpu_s']:.0f} |")
+                     f"{r['verdict']} | {r['cpu_s']:.0f} | {inner} |")
+    settings = {}
+    for r in records:
+        if r["plant"] == "full":
+            settings.setdefault((r.get("commit", "unknown"), r.get("solver", "{}")), []).append(r)
+    lines += [""] + [f"Full-plant solver settings (commit {commit}): `{solver}`; "
+                     f"{len(rows)} case(s), {sum(x['cpu_s'] for x in rows) / 60:.1f} CPU min in all."
+                     for (commit, solver), rows in settings.items()]
     lines += ["", "### Where the ROM-designed LQG holds on the full plant", "",
-              "| flap | speed ratios run | LQG suppresses flutter (decays) on the full Euler plant (ALE) | on the ROM plant |",
-              "| --- | --- | --- | --- |"]
+              "| flap | speed ratios run | LQG suppresses flutter (decays) on the full Euler plant (ALE) | on the ROM plant "
+              "| open loop, full plant (verdicts) |",
+              "| --- | --- | --- | --- | --- |"]
     for flap in args.flaps:
         closed = {(r["plant"], r["speed_ratio"]): r for r in records if r["flap"] == flap and r["controller"] == "lqg"}
         ratios = sorted({ratio for _, ratio in closed})
@@ -314,7 +404,9 @@ def _large_tables(args, records):
             good = [ratio for ratio in ratios if (plant, ratio) in closed and closed[(plant, ratio)]["verdict"] == "decays"]
             return ", ".join(f"{ratio:g}" for ratio in good) or "none"
 
-        lines.append(f"| {flap} | {', '.join(f'{x:g}' for x in ratios)} | {held('full')} | {held('rom')} |")
+        opened = "; ".join(f"{r['speed_ratio']:g} ({r['simulated_s']:.3g} s): {r['verdict']}" for r in records
+                           if r["flap"] == flap and r["controller"] == "none" and r["plant"] == "full") or "-"
+        lines.append(f"| {flap} | {', '.join(f'{x:g}' for x in ratios)} | {held('full')} | {held('rom')} | {opened} |")
     return lines
 
 
@@ -357,13 +449,14 @@ def euler_section(argv):
     from tqdm import tqdm
 
     parser = argparse.ArgumentParser(prog="full_plant_comparison.py euler")
-    parser.add_argument("--grid", default="G0")
+    parser.add_argument("--grid", default="G1", help="grid of the large-amplitude study")
+    parser.add_argument("--small-grid", default="G0", help="grid of the small-amplitude study")
     parser.add_argument("--small-mach", type=float, default=0.5)
     parser.add_argument("--small-ratios", type=float, nargs="+", default=[0.9, 1.1])
     parser.add_argument("--mach", type=float, default=0.8)
-    parser.add_argument("--ratios", type=float, nargs="+", default=[1.1, 1.5, 2.0])
+    parser.add_argument("--ratios", type=float, nargs="+", default=[1.1, 1.5])
     parser.add_argument("--flaps", nargs="+", default=["plain", "morph4"])
-    parser.add_argument("--open-loop-flaps", nargs="+", default=["plain"])
+    parser.add_argument("--open-loop-flaps", nargs="*", default=["plain", "morph4"])
     parser.add_argument("--controllers", nargs="+", default=["none", "lqg"], choices=["none", "lqg"])
     parser.add_argument("--long-ratios", type=float, nargs="*", default=[1.2],
                         help="open-loop runs of --long-duration for the open-loop flaps")
@@ -378,6 +471,7 @@ def euler_section(argv):
     lines = ["# Full-order plant: the ROM-designed loop on the Euler solver itself", "",
              "Generated by `nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler "
              + " ".join(argv) + "` (cases cached under `docs/validation/full_order/cases/`, not in git: a rerun resumes from them).", ""]
+    lines += _mesh_quality() + [""]
     with tqdm(total=n_small + n_large, desc="full-order cases", unit="case") as bar:
         if not args.skip_small:
             lines += _small_amplitude(args, bar) + [""]
