@@ -388,10 +388,11 @@ def _large_tables(args, records):
     settings = {}
     for r in records:
         if r["plant"] == "full":
-            settings.setdefault((r.get("commit", "unknown"), r.get("solver", "{}")), []).append(r)
-    lines += [""] + [f"Full-plant solver settings (commit {commit}): `{solver}`; "
+            settings.setdefault(r.get("solver", "{}"), []).append(r)
+    lines += [""] + [f"Full-plant solver settings `{solver}` (commits "
+                     f"{', '.join(sorted({x.get('commit', 'unknown') for x in rows}))}): "
                      f"{len(rows)} case(s), {sum(x['cpu_s'] for x in rows) / 60:.1f} CPU min in all."
-                     for (commit, solver), rows in settings.items()]
+                     for solver, rows in settings.items()]
     lines += ["", "### Where the ROM-designed LQG holds on the full plant", "",
               "| flap | speed ratios run | LQG suppresses flutter (decays) on the full Euler plant (ALE) | on the ROM plant "
               "| open loop, full plant (verdicts) |",
