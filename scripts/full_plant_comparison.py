@@ -327,6 +327,16 @@ class _Pitch:
         self.time_s, self.pitch = time_s, state[:, 1]
 
 
+def _solver_tag():
+    """Suffix of the case keys of the large-amplitude study by the solver's pseudo-time iteration:
+    "" for the single grid (the keys from before multigrid), "_mgN" for N-level multigrid (its
+    ROMs, v*_f and designs differ slightly, so its cases are not mixed with the single grid's)."""
+    from flutter_sim.aero.euler.solver import SchemeSettings
+
+    levels = getattr(SchemeSettings(), "multigrid_levels", 1)
+    return "" if levels == 1 else f"_mg{levels}"
+
+
 def _large_amplitude(args, bar):
     """ALE at transonic Mach: open loop (limit cycle?) and the ROM-designed LQG, per flap.
 
@@ -342,13 +352,14 @@ def _large_amplitude(args, bar):
                 if controller == "none" and flap not in args.open_loop_flaps:
                     continue
                 for kind in ("rom", "full"):
-                    key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}_{args.duration:g}s"
+                    key = f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}_{args.duration:g}s{_solver_tag()}"
                     cases.append((key, scenario, controller, kind))
         if flap in args.open_loop_flaps:
             for ratio in args.long_ratios:   # long open-loop runs: a limit cycle, or growth without bound?
                 scenario = base.with_changes(speed_ratio=ratio, duration_s=args.long_duration)
                 for kind in ("rom", "full"):
-                    cases.append((f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_none_{kind}_{args.long_duration:g}s",
+                    cases.append((f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_none_{kind}_{args.long_duration:g}s"
+                                  f"{_solver_tag()}",
                                   scenario, "none", kind))
         for key, scenario, controller, kind in cases:
             record, time_s, state, _ = _run_case(key, scenario, controller, kind, "ale", args.redo)
@@ -430,7 +441,7 @@ def _plot_large(args, records, histories, path):
         for controller, axis in (("none", axes[0]), ("lqg", axes[1])):
             for plant, style in (("full", "o-"), ("rom", "s--")):
                 rows = [r for r in records if r["flap"] == flap and r["controller"] == controller and r["plant"] == plant
-                        and r["key"].endswith(f"_{args.duration:g}s")]
+                        and r["key"].endswith(f"_{args.duration:g}s{_solver_tag()}")]
                 if rows:
                     axis.semilogy([r["speed_ratio"] for r in rows], [r["final_envelope_deg"] for r in rows], style,
                                   label=f"{flap}, {plant} plant")
