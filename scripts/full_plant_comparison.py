@@ -327,6 +327,22 @@ class _Pitch:
         self.time_s, self.pitch = time_s, state[:, 1]
 
 
+def _planned_large_keys(args):
+    """The keys of the large-amplitude cases the arguments ask for (as `_large_amplitude` builds them)."""
+    keys = []
+    for flap in args.flaps:
+        for ratio in args.ratios:
+            for controller in args.controllers:
+                if controller == "none" and flap not in args.open_loop_flaps:
+                    continue
+                keys += [f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_{controller}_{kind}_{args.duration:g}s"
+                         f"{_solver_tag()}" for kind in ("rom", "full")]
+        if flap in args.open_loop_flaps:
+            keys += [f"large_{args.grid}_M{args.mach:g}_{flap}_{ratio:g}_none_{kind}_{args.long_duration:g}s{_solver_tag()}"
+                     for ratio in args.long_ratios for kind in ("rom", "full")]
+    return keys
+
+
 def _solver_tag():
     """Suffix of the case keys of the large-amplitude study by the solver's pseudo-time iteration:
     "" for the single grid (the keys from before multigrid), "_mgN" for N-level multigrid (its
@@ -362,6 +378,9 @@ def _large_amplitude(args, bar):
                                   f"{_solver_tag()}",
                                   scenario, "none", kind))
         for key, scenario, controller, kind in cases:
+            if args.cached_only and kind == "full" and not os.path.exists(os.path.join(CASES, key + ".npz")):
+                bar.update()
+                continue
             record, time_s, state, _ = _run_case(key, scenario, controller, kind, "ale", args.redo)
             record["flutter_speed"] = flutter.flutter_speed
             records.append(record)
@@ -476,6 +495,8 @@ def euler_section(argv):
     parser.add_argument("--duration", type=float, default=0.5)
     parser.add_argument("--skip-small", action="store_true")
     parser.add_argument("--redo", action="store_true", help="recompute the cases already saved")
+    parser.add_argument("--cached-only", action="store_true",
+                        help="large amplitude: run the (cheap) ROM-plant cases, report only the saved full-plant ones")
     args = parser.parse_args(argv)
     n_large = sum(len(args.ratios) * 2 * sum(c == "lqg" or flap in args.open_loop_flaps for c in args.controllers)
                   + (2 * len(args.long_ratios) if flap in args.open_loop_flaps else 0) for flap in args.flaps)
@@ -487,8 +508,15 @@ def euler_section(argv):
     with tqdm(total=n_small + n_large, desc="full-order cases", unit="case") as bar:
         if not args.skip_small:
             lines += _small_amplitude(args, bar) + [""]
+        else:
+            lines += ["## Small amplitude: ROM plant against full plant", "",
+                      "Not rerun by this invocation (`--skip-small`): the last run (G0, Mach 0.5, transpiration) is "
+                      "quoted in the README's full-order section and is in this file's git history.", ""]
         records, histories = _large_amplitude(args, bar)
     lines += _large_tables(args, records)
+    missing = [key for key in _planned_large_keys(args) if key not in {r["key"] for r in records}]
+    if missing:
+        lines += ["", f"Not run (no CPU time left for them in this generation): {', '.join(f'`{k}`' for k in missing)}."]
     png = os.path.join(PARTS, "large_amplitude.png")
     _plot_large(args, records, histories, png)
     lines += ["", f"![final pitch envelope against speed](full_order/{os.path.basename(png)})"]
