@@ -210,7 +210,6 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
 
     plant = _RecordingPlant(build_plant(scenario) if plant_kind == "rom" else _full_plant(scenario, motion))
     solver = plant.plant.stepper.settings()["source"] if plant_kind == "full" else {}
-    inner = plant.plant.stepper.run.inner_counts if plant_kind == "full" else []
     status, start = "ok", time.process_time()
     try:
         simulate(scenario, controller, plant=plant, progress=True)
@@ -224,7 +223,7 @@ def _run_case(key, scenario, controller_name, plant_kind, motion, redo):
               "plant": plant_kind, "motion": motion, "mach": scenario.mach, "grid": scenario.aero_grid,
               "v_star": plant_speed(scenario), "status": status, "cpu_s": cpu,
               "solver": json.dumps({k: solver[k] for k in ("version", "dual_time", "scheme") if k in solver}),
-              "commit": _git_commit(), "mean_inner": float(np.mean(inner)) if len(inner) else 0.0,
+              "commit": _git_commit(),
               **_case_metrics(time_s, state, applied, limit, rate_limit)}
     record["verdict"] = _classify(record, status)
     os.makedirs(CASES, exist_ok=True)
@@ -402,19 +401,17 @@ def _large_tables(args, records):
              "max |alpha| over the run.", "",
              f"A long open-loop run has *settled* when |rate| < {SETTLED_RATE_PER_S:g} 1/s. CPU: process time of the "
              "run itself (the steady flow, the ROM, the LQG design and the Jacobian are set up before it), at nice 19 "
-             "on a shared 2-core machine; inner: pseudo-time iterations per BDF2 step of the committed steps, on average "
-             "(at max_inner, every step stopped at the cap before its residual had dropped by inner_drop).", "",
+             "on a shared 2-core machine.", "",
              "| flap | v* / v*_f | v* | controller | plant | run [s] | envelope first / last, largest [deg] | rate [1/s] "
-             "| max flap [deg] | steps at the angle / rate limit | verdict | CPU [s] | inner |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| max flap [deg] | steps at the angle / rate limit | verdict | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
-        inner = f"{r['mean_inner']:.1f}" if r.get("mean_inner") else "-"
         lines.append(f"| {r['flap']} | {r['speed_ratio']:g} | {r['v_star']:.4f} | {r['controller']} | {r['plant']} | "
                      f"{r['simulated_s']:.3g} | "
                      f"{r['first_envelope_deg']:.3f} / {r['final_envelope_deg']:.3f}, {r['max_pitch_deg']:.3f} | "
                      f"{r['late_rate_per_s']:+.2f} | "
                      f"{r['max_flap_deg']:.2f} | {100 * r['saturated_fraction']:.0f} / {100 * r['rate_limited_fraction']:.0f} % | "
-                     f"{r['verdict']} | {r['cpu_s']:.0f} | {inner} |")
+                     f"{r['verdict']} | {r['cpu_s']:.0f} |")
     settings = {}
     for r in records:
         if r["plant"] == "full":
