@@ -75,24 +75,22 @@ def test_divergence_names_mach_grid_and_iteration(g0):
         flow.solve_steady(max_iterations=500)
 
 
-def test_low_mach_converges_without_normal_smoothing_and_diverges_with_it(g0):
-    # The measured cause of the Mach 0.3 divergence (solver.py's low-Mach note): smoothing across
-    # the grid lines lets an acoustic mode grow. The default below Mach 0.5 does not smooth there.
-    default = EulerFlow(g0, 0.3, 0.0)
-    assert default.scheme.normal_smoothing == 0.0
-    history = default.solve_steady(max_iterations=1500, residual_drop=1e-12)
-    assert history[-1] < 1e-4 * history[0]
-    assert abs(default.steady_coefficients()["cd"]) < 2e-3   # subsonic: only numerical drag
-    both = EulerFlow(g0, 0.3, 0.0, SchemeSettings())
-    history = both.solve_steady(max_iterations=1500, residual_drop=1e-12)
+def test_low_mach_single_grid_diverges_and_the_multigrid_default_converges(g0):
+    # The measured cause of the single grid's Mach 0.3 divergence (solver.py's low-Mach note):
+    # smoothing across the grid lines lets an acoustic mode grow; multigrid damps it.
+    single = EulerFlow(g0, 0.3, 0.0, SchemeSettings(multigrid_levels=1))
+    history = single.solve_steady(max_iterations=1500, residual_drop=1e-12)
     assert history[-1] > 0.1 * history[0] and history[-1] > 30 * history[:500].min()
+    default = EulerFlow(g0, 0.3, 0.0)
+    history = default.solve_steady(max_iterations=1500, residual_drop=1e-8)
+    assert history[-1] <= 1e-8 * history[0] and len(history) < 1000
+    assert abs(default.steady_coefficients()["cd"]) < 2e-3   # subsonic: only numerical drag
 
 
-def test_scheme_from_mach_0_5_up_keys_the_caches_as_before():
-    # Cache keys of every result from Mach 0.5 up (the cached Euler ROMs) are unchanged.
+def test_single_grid_scheme_keys_the_caches_as_before_multigrid():
+    # The single-grid scheme (every result before multigrid) keeps its cache keys; the
+    # multigrid default keys its own.
     before = {"k2": 0.5, "k4": 1.0 / 32.0, "cfl": 4.0, "smoothing": 0.4}
-    assert SchemeSettings().as_dict() == before
-    for mach in (0.5, 0.7, 0.9):
-        assert SchemeSettings.for_mach(mach) == SchemeSettings()
-    for mach in (0.3, 0.4):
-        assert SchemeSettings.for_mach(mach).as_dict() == dict(before, normal_smoothing=0.0)
+    assert SchemeSettings(multigrid_levels=1).as_dict() == before
+    assert SchemeSettings().as_dict() == dict(before, multigrid_levels=4)
+    assert SchemeSettings(normal_smoothing=0.0).as_dict() == dict(before, normal_smoothing=0.0, multigrid_levels=4)

@@ -358,14 +358,16 @@ def _smooth_lines_j(r, eps):
 
 @njit(cache=True)
 def pseudo_iteration(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, cfl, eps_smooth, eps_smooth_normal, k2, k4,
-                     sxi, syi, sxj, syj, gi, gj, wall_flux, dsx, dsy, far):
+                     sxi, syi, sxj, syj, gi, gj, wall_flux, dsx, dsy, far, forcing):
     """One five-stage pseudo-time iteration of the (dual-time) system, in place on w.
 
     Steady: dt_phys <= 0 (no physical time term). Unsteady: BDF2 with the current geometry
     (vol, face vectors, grid fluxes at level n+1) and w_n, w_nm1 with vol_n, vol_nm1; the
     3/(2 dt) term is treated point-implicitly in each stage. Local pseudo time steps from the
     spectral radii, implicit residual smoothing with coefficient eps_smooth around the airfoil
-    (i) and eps_smooth_normal across the grid lines (j; 0: none).
+    (i) and eps_smooth_normal across the grid lines (j; 0: none). ``forcing`` (ni, nj, 4) is
+    added to the residual: the FAS forcing function on a coarse multigrid level, zero on the
+    grid being solved (adding 0.0 leaves every value bit for bit).
 
     Returns
     -------
@@ -404,7 +406,7 @@ def pseudo_iteration(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, cfl, eps_smoot
         for i in range(ni):
             for j in range(nj):
                 for k in range(4):
-                    res[i, j, k] -= dis[i, j, k]
+                    res[i, j, k] += forcing[i, j, k] - dis[i, j, k]
                     if unsteady:
                         res[i, j, k] += (3.0 * vol[i, j] * w[i, j, k] - 4.0 * vol_n[i, j] * w_n[i, j, k]
                                          + vol_nm1[i, j] * w_nm1[i, j, k]) / (2.0 * dt_phys)
@@ -452,3 +454,19 @@ def residual(w, k2, k4, sxi, syi, sxj, syj, gi, gj, wall_flux, dsx, dsy, far, re
         for j in range(nj):
             for k in range(4):
                 res[i, j, k] -= dis[i, j, k]
+
+
+@njit(cache=True)
+def dual_time_residual(w, w_n, w_nm1, vol, vol_n, vol_nm1, dt_phys, k2, k4, sxi, syi, sxj, syj, gi, gj,
+                       wall_flux, dsx, dsy, far, forcing, res):
+    """The residual the pseudo iteration drives to zero, R(w) + BDF2 term + forcing, into res
+    (steady if dt_phys <= 0): what a multigrid level restricts to the next coarser one."""
+    ni, nj = w.shape[0], w.shape[1]
+    residual(w, k2, k4, sxi, syi, sxj, syj, gi, gj, wall_flux, dsx, dsy, far, res)
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(4):
+                res[i, j, k] += forcing[i, j, k]
+                if dt_phys > 0.0:
+                    res[i, j, k] += (3.0 * vol[i, j] * w[i, j, k] - 4.0 * vol_n[i, j] * w_n[i, j, k]
+                                     + vol_nm1[i, j] * w_nm1[i, j, k]) / (2.0 * dt_phys)

@@ -9,16 +9,15 @@ Stability note (measured): the five-stage scheme with residual smoothing runs at
 smoothing 0.4 on these O-grids; CFL 6 with smoothing 0.75 (stable on a circular cylinder's
 polar grid) diverges in the cells along the grid line leaving the sharp trailing edge.
 
-Low Mach (measured on G0, alpha 0, from free stream): the smoothing across the grid lines (j,
-wall to far field) lets a global acoustic mode grow in pseudo time (pressure, not entropy;
-radially standing, over the whole domain), the faster the lower the Mach number: x4.5 per 250
-iterations at Mach 0.3, x2.8 at 0.35, x1.6 at 0.4, decaying at 0.5. Neither CFL 3 nor other
-boundary closures of the smoothing stop it; smoothing around the airfoil only converges
-(Mach 0.3: 4e-5 in 1500 iterations where both directions reach non-finite values at 3550).
-`SchemeSettings.for_mach` therefore switches the normal smoothing off below
-`NORMAL_SMOOTHING_MIN_MACH` = 0.5 (from 0.5 up the scheme, and every cached result, is unchanged;
-at Mach 0.4 the G1 base flow did not converge either: 1.8 x its first residual after 12,000
-iterations, and its ROM's held-out NRMSE was 42 %).
+Low Mach (measured on G0, alpha 0, from free stream, single grid): the smoothing across the
+grid lines (j, wall to far field) lets a global acoustic mode grow in pseudo time (pressure, not
+entropy; radially standing, over the whole domain), the faster the lower the Mach number: x4.5
+per 250 iterations at Mach 0.3, x2.8 at 0.35, x1.6 at 0.4, decaying at 0.5; without the normal
+smoothing the single grid converged slowly (Mach 0.3: 4e-5 in 1500 iterations) and the G1 base
+flow at Mach 0.4 not at all (a ROM's held-out NRMSE of 42 %). Multigrid (the default) damps that
+mode: with smoothing in both directions it converges to 1e-8 at Mach 0.3 (G0: 399 cycles; G1:
+475) and 0.4 (G1: 721), and diverges without the normal smoothing (G1, Mach 0.3-0.5, within 40
+cycles), so one scheme serves every Mach number.
 """
 from dataclasses import dataclass, asdict
 
@@ -30,8 +29,6 @@ from . import kernels
 from .grid import make_grid, GRID_LEVELS
 
 GAMMA = kernels.GAMMA
-# Below this free-stream Mach number the default scheme does not smooth across the grid lines.
-NORMAL_SMOOTHING_MIN_MACH = 0.5
 # The point-vortex far-field correction is centred at the quarter chord.
 VORTEX_CENTRE = (0.25, 0.0)
 
@@ -58,12 +55,7 @@ class SchemeSettings:
     cfl: float = 4.0
     smoothing: float = 0.4
     normal_smoothing: float = None
-
-    @classmethod
-    def for_mach(cls, mach):
-        """The default settings at free-stream Mach `mach` (no normal smoothing below
-        `NORMAL_SMOOTHING_MIN_MACH`: see the module's low-Mach note)."""
-        return cls() if mach >= NORMAL_SMOOTHING_MIN_MACH else cls(normal_smoothing=0.0)
+    multigrid_levels: int = 4
 
     @property
     def normal(self):
@@ -71,11 +63,14 @@ class SchemeSettings:
         return self.smoothing if self.normal_smoothing is None else self.normal_smoothing
 
     def as_dict(self):
-        """The settings (keys of the caches); ``normal_smoothing`` only when set, so the keys of
-        the settings that smooth both directions alike are those from before it existed."""
+        """The settings (keys of the caches); ``normal_smoothing`` only when set and
+        ``multigrid_levels`` only above 1, so the keys of the settings without them are those
+        from before they existed."""
         settings = asdict(self)
         if self.normal_smoothing is None:
             del settings["normal_smoothing"]
+        if self.multigrid_levels == 1:
+            del settings["multigrid_levels"]
         return settings
 
 
@@ -118,12 +113,12 @@ class EulerFlow:
     alpha_deg : float
         Free-stream angle of attack [deg].
     scheme : SchemeSettings, optional
-        Default: `SchemeSettings.for_mach`.
+        Default: `SchemeSettings()`.
     """
 
     def __init__(self, grid, mach, alpha_deg=0.0, scheme=None):
         self.grid, self.mach = grid, float(mach)
-        self.scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
+        self.scheme = SchemeSettings() if scheme is None else scheme
         self.alpha = np.radians(alpha_deg)
         ni, nj = grid.shape
         self.set_geometry(grid.x, grid.y)
@@ -136,6 +131,8 @@ class EulerFlow:
         self.w = np.ascontiguousarray(np.broadcast_to(conserved(*state), (ni, nj, 4)).copy())
         self.circulation = 0.0
         self.vortex_correction = True
+        self._multigrid = None
+        self._no_forcing = None
         self.update_far_field()
 
     def set_geometry(self, x, y):
@@ -203,13 +200,20 @@ class EulerFlow:
     def iterate(self, w_n=None, w_nm1=None, vol_n=None, vol_nm1=None, dt=0.0):
         """One pseudo-time iteration (steady if dt == 0); returns the RMS density residual."""
         s = self.scheme
+        if s.multigrid_levels > 1:
+            if self._multigrid is None:
+                from .multigrid import Multigrid
+                self._multigrid = Multigrid(self, s.multigrid_levels)
+            return self._multigrid.cycle(w_n, w_nm1, vol_n, vol_nm1, dt)
         if dt <= 0.0:
             w_n = w_nm1 = self.w
             vol_n = vol_nm1 = self.vol
+        if self._no_forcing is None:
+            self._no_forcing = np.zeros(self.w.shape)
         return kernels.pseudo_iteration(
             self.w, w_n, w_nm1, self.vol, vol_n, vol_nm1, float(dt), s.cfl, s.smoothing, s.normal, s.k2, s.k4,
             self.sxi, self.syi, self.sxj, self.syj, self.gi, self.gj, self.wall_flux, self.dsx,
-            self.dsy, self.far)
+            self.dsy, self.far, self._no_forcing)
 
     def residual(self):
         res = np.empty_like(self.w)

@@ -46,7 +46,7 @@ def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop
     key : dict
     path : str
     """
-    scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
+    scheme = SchemeSettings() if scheme is None else scheme
     key = {"grid": grid_name, "mach": float(mach), "alpha_deg": float(alpha_deg), "scheme": scheme.as_dict(),
            "drop": residual_drop, "max_iterations": max_iterations, "version": SOLVER_VERSION,
            "coefficient_tolerance": None if coefficient_tolerance is None else list(coefficient_tolerance)}
@@ -64,7 +64,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
     Each finer nested grid starts from the prolonged solution of the one below (`start_from`:
     a given converged flow on the next coarser grid, with a `cache_key`, instead). The result is
     cached (``cache_dir()``, written atomically) keyed by everything that determines it.
-    `scheme` defaults to `SchemeSettings.for_mach`.
+    `scheme` defaults to `SchemeSettings()`.
 
     Returns
     -------
@@ -72,7 +72,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
     history : ndarray
         RMS density residual per iteration on the requested grid.
     """
-    scheme = SchemeSettings.for_mach(mach) if scheme is None else scheme
+    scheme = SchemeSettings() if scheme is None else scheme
     key, path = steady_cache_path(grid_name, mach, alpha_deg, scheme, residual_drop, max_iterations,
                                   coefficient_tolerance, start_from)
     flow = EulerFlow(make_grid(grid_name), mach, alpha_deg, scheme)
@@ -162,7 +162,7 @@ class EulerSource:
         Physical BDF2 steps per sample (the motion between samples by cubic Hermite
         interpolation of displacement and rate).
     scheme : SchemeSettings, optional
-        Default: `SchemeSettings.for_mach` of `mach`.
+        Default: `SchemeSettings()`.
     dual_time : DualTimeSettings
     progress : bool or None
         tqdm progress bar over the physical steps (None: only on a terminal).
@@ -188,7 +188,7 @@ class EulerSource:
         self.a, self.c, self.flap_order = float(a), float(c), int(flap_order)
         self.mach, self.grid, self.motion = float(mach), grid, motion
         self.ds, self.steps_per_sample = float(ds), int(steps_per_sample)
-        self.scheme = SchemeSettings.for_mach(self.mach) if scheme is None else scheme
+        self.scheme = SchemeSettings() if scheme is None else scheme
         self.dual_time, self.progress = dual_time, progress
         self.last_run = None
 

@@ -1,0 +1,191 @@
+"""FAS multigrid for the pseudo-time iteration (Jameson's scheme for FLO52/FLO82, and for dual
+time stepping: Jameson, AIAA 91-1596).
+
+The coarse levels are the nested grids of the current (possibly moved) grid: every other node in
+both directions, so each coarse cell is four fine cells. One multigrid cycle replaces one
+pseudo-time iteration of the fine grid:
+
+* on each level, going down, one five-stage iteration of the level's equations, then the
+  transfer to the next coarser level: the state by volume-weighted averaging of the four fine
+  cells, the residual by summing them (residuals are integrals over a cell), and the forcing
+  function P = sum(R_fine) - R_coarse(restricted state) that makes the coarse level solve for
+  the correction of the fine solution (full approximation storage);
+* going up, the coarse-level change of the state, interpolated bilinearly between cell centres
+  (periodic around the airfoil, constant towards the wall and the far field) and under-relaxed
+  by `CORRECTION_FACTOR`, is added to the finer level's state ("sawtooth" V cycle: no smoothing
+  on the way up).
+
+Under-relaxation (measured on G0 and G1, Mach 0.5): with the full correction the cycle diverges
+at the sharp trailing edge, the faster the more levels (G1, 3 levels: from a nearly converged
+steady flow to non-finite in 30 cycles; 2 levels: the residual doubles in 200 cycles), with
+bilinear or piecewise-constant prolongation, smoothed corrections, a smaller coarse-level CFL
+(down to 1) or a post-smoothing step alike; the single grid itself stalls there (its residual
+oscillates about 1e-3 of its start, the largest in the trailing-edge cells). At 0.8 the G0
+cycle still diverges, at 0.7 and below it converges: 0.6 is used.
+
+The converged solution is that of the fine grid alone (the forcing functions vanish with the
+fine residual); only the path to it changes. The coarse levels' BDF2 term is 3 V w / (2 dt)
+with the older time levels left out: their constant part cancels in the forcing function.
+Coarse-level geometry: face vectors and grid-velocity fluxes are the sums of the two fine faces
+each coarse face is made of (exact: they are additive), cell areas those of the coarse nodes'
+quadrilaterals; transpiration fluxes and area changes of the wall faces add likewise, and a
+coarse far-field face takes the mean of its two fine faces' free-stream states.
+"""
+import numpy as np
+
+from . import kernels
+from .solver import grid_metrics
+
+# A coarse level keeps at least this many cells around and normal to the airfoil.
+MIN_CELLS = (16, 4)
+# Fraction of each coarse-level correction added to the finer level (see the module note).
+CORRECTION_FACTOR = 0.6
+
+
+def level_shapes(shape, levels):
+    """Cell counts (ni, nj) of the grids of a multigrid hierarchy of at most `levels` grids on
+    a grid of `shape`: each coarsening halves both counts while they stay even and at least
+    `MIN_CELLS` (the G0 test grid, 80 x 32, has 3 levels; G1 and finer have 4 and more)."""
+    shapes = [tuple(shape)]
+    while len(shapes) < levels:
+        ni, nj = shapes[-1]
+        if ni % 2 or nj % 2 or ni // 2 < MIN_CELLS[0] or nj // 2 < MIN_CELLS[1]:
+            break
+        shapes.append((ni // 2, nj // 2))
+    return shapes
+
+
+def restrict_sum(a):
+    """Sum over each 2 x 2 block of cells: (ni, nj, ...) -> (ni/2, nj/2, ...)."""
+    ni, nj = a.shape[:2]
+    return a.reshape(ni // 2, 2, nj // 2, 2, *a.shape[2:]).sum(axis=(1, 3))
+
+
+def restrict_faces(values, axis):
+    """Sum of each pair of fine faces forming one coarse face (face arrays of `grid_metrics`).
+
+    `axis` 0: i-faces (ni, nj): faces at even node lines i, summed over the two cells in j;
+    `axis` 1: j-faces (ni, nj + 1): faces at even node lines j, summed over the two cells in i.
+    """
+    if axis == 0:
+        return values[::2, 0::2] + values[::2, 1::2]
+    return values[0::2, ::2] + values[1::2, ::2]
+
+
+def prolong(correction):
+    """Bilinear interpolation between cell centres of a coarse correction (NI, NJ, 4) to the
+    fine cells (2 NI, 2 NJ, 4): periodic in i, constant beyond the first and last cell in j."""
+    ni, nj = correction.shape[:2]
+    along_i = np.empty((2 * ni, nj, 4))
+    along_i[0::2] = 0.75 * correction + 0.25 * np.roll(correction, 1, axis=0)
+    along_i[1::2] = 0.75 * correction + 0.25 * np.roll(correction, -1, axis=0)
+    below = np.concatenate([along_i[:, :1], along_i[:, :-1]], axis=1)
+    above = np.concatenate([along_i[:, 1:], along_i[:, -1:]], axis=1)
+    fine = np.empty((2 * ni, 2 * nj, 4))
+    fine[:, 0::2] = 0.75 * along_i + 0.25 * below
+    fine[:, 1::2] = 0.75 * along_i + 0.25 * above
+    return fine
+
+
+class _Level:
+    """The arrays of one coarse level that the kernels take."""
+
+    def __init__(self, shape):
+        ni, nj = shape
+        self.w = np.zeros((ni, nj, 4))
+        self.forcing = np.zeros((ni, nj, 4))
+        self.zeros = np.zeros((ni, nj, 4))
+        self.geometry_of = None
+
+    def set_geometry(self, finer, x, y):
+        """Geometry from the finer level's nodes (x, y) and face arrays."""
+        self.x, self.y = x[::2, ::2], y[::2, ::2]
+        _, _, _, _, self.vol = grid_metrics(self.x, self.y)
+        self.sxi, self.syi = restrict_faces(finer.sxi, 0), restrict_faces(finer.syi, 0)
+        self.sxj, self.syj = restrict_faces(finer.sxj, 1), restrict_faces(finer.syj, 1)
+        self.gi, self.gj = restrict_faces(finer.gi, 0), restrict_faces(finer.gj, 1)
+        self.fine_vol_sum = restrict_sum(finer.vol)
+
+    def set_boundaries(self, finer):
+        self.wall_flux = finer.wall_flux[0::2] + finer.wall_flux[1::2]
+        self.dsx = finer.dsx[0::2] + finer.dsx[1::2]
+        self.dsy = finer.dsy[0::2] + finer.dsy[1::2]
+        self.far = 0.5 * (finer.far[0::2] + finer.far[1::2])
+
+
+class Multigrid:
+    """FAS multigrid cycles for one `EulerFlow`.
+
+    Parameters
+    ----------
+    flow : EulerFlow
+        The fine level (its state is advanced in place).
+    levels : int
+        Grids in the hierarchy at most, the fine one included (`level_shapes`).
+    """
+
+    def __init__(self, flow, levels):
+        self.flow = flow
+        self.shapes = level_shapes(flow.w.shape[:2], levels)
+        self.coarse = [_Level(shape) for shape in self.shapes[1:]]
+        self.fine_forcing = np.zeros(flow.w.shape)
+
+    def _refresh(self):
+        """Coarse geometry when the fine grid or its grid fluxes changed; boundary data always."""
+        flow = self.flow
+        finer = flow
+        source = (flow.x, flow.gi, flow.gj)   # held, so a new array is never mistaken for it
+        for level in self.coarse:
+            if level.geometry_of is None or any(a is not b for a, b in zip(level.geometry_of, source)):
+                level.set_geometry(finer, finer.x, finer.y)
+                level.geometry_of = source
+            level.set_boundaries(finer)
+            finer = level
+
+    def cycle(self, w_n=None, w_nm1=None, vol_n=None, vol_nm1=None, dt=0.0):
+        """One sawtooth V cycle (steady if dt == 0); returns the fine grid's RMS density
+        residual at the start of the cycle, as `EulerFlow.iterate` does."""
+        flow, s = self.flow, self.flow.scheme
+        self._refresh()
+        steady = dt <= 0.0
+        if steady:
+            w_n = w_nm1 = flow.w
+            vol_n = vol_nm1 = flow.vol
+        rms = self._smooth(flow, w_n, w_nm1, vol_n, vol_nm1, dt, self.fine_forcing)
+        finer, finer_args = flow, (w_n, w_nm1, vol_n, vol_nm1)
+        finer_forcing = self.fine_forcing
+        starts = []
+        for level in self.coarse:
+            fine_res = np.empty_like(finer.w)
+            kernels.dual_time_residual(finer.w, finer_args[0], finer_args[1], finer.vol, finer_args[2],
+                                       finer_args[3], float(dt), s.k2, s.k4, finer.sxi, finer.syi,
+                                       finer.sxj, finer.syj, finer.gi, finer.gj, finer.wall_flux, finer.dsx,
+                                       finer.dsy, finer.far, finer_forcing, fine_res)
+            level.w[:] = restrict_sum(finer.vol[:, :, None] * finer.w) / level.fine_vol_sum[:, :, None]
+            start = level.w.copy()
+            level_args = (level.w, level.w, level.vol, level.vol) if steady else \
+                (level.zeros, level.zeros, level.vol, level.vol)
+            coarse_res = np.empty_like(level.w)
+            level.forcing[:] = 0.0
+            kernels.dual_time_residual(level.w, level_args[0], level_args[1], level.vol, level_args[2],
+                                       level_args[3], float(dt), s.k2, s.k4, level.sxi, level.syi,
+                                       level.sxj, level.syj, level.gi, level.gj, level.wall_flux, level.dsx,
+                                       level.dsy, level.far, level.forcing, coarse_res)
+            level.forcing[:] = restrict_sum(fine_res) - coarse_res
+            self._smooth(level, *level_args, dt, level.forcing)
+            starts.append(start)
+            finer, finer_args, finer_forcing = level, level_args, level.forcing
+        # back up: add each level's change to the next finer level
+        for index in range(len(self.coarse) - 1, -1, -1):
+            level = self.coarse[index]
+            target = flow if index == 0 else self.coarse[index - 1]
+            target.w += CORRECTION_FACTOR * prolong(level.w - starts[index])
+        flow.w = np.ascontiguousarray(flow.w)
+        return rms
+
+    def _smooth(self, level, w_n, w_nm1, vol_n, vol_nm1, dt, forcing):
+        s = self.flow.scheme
+        return kernels.pseudo_iteration(
+            level.w, w_n, w_nm1, level.vol, vol_n, vol_nm1, float(dt), s.cfl, s.smoothing, s.normal, s.k2, s.k4,
+            level.sxi, level.syi, level.sxj, level.syj, level.gi, level.gj, level.wall_flux, level.dsx,
+            level.dsy, level.far, forcing)
