@@ -1,13 +1,20 @@
 """Throughput of the Euler solver's kernels against a memory-bandwidth baseline.
 
 For each grid: the spatial residual kernel (convective fluxes, boundary conditions, JST
-dissipation) and one full five-stage pseudo-time iteration, in cell-updates per second on
-one core (CPU time of this process, best of several repeats), and their time relative to a numpy copy of the same arrays (the state plus the
-geometry the kernel reads: a pure memory-bandwidth baseline measured in the same run).
+dissipation), one single-grid five-stage pseudo-time iteration and one multigrid cycle (the
+default iteration), in cell-updates per second on one core (CPU time of this process, best of
+several repeats), and their time relative to a numpy copy of the same arrays (the state plus
+the geometry the kernel reads: a pure memory-bandwidth baseline measured in the same run).
+
+``--multigrid GRID``: multigrid against the single grid on one grid, in the same run: CPU to a
+steady residual drop of 1e-5 from free stream (Mach 0.5, alpha 1.25 deg; the single grid is
+capped at 6000 iterations), and 20 physical steps of a small pitch-plunge-flap motion at the
+default inner tolerance (CPU per step, inner iterations or cycles per step, and the largest load
+error against the same steps converged to a 1e-5 drop).
 Optionally (``--training``) one 3211 training run on G1 at Mach 0.5, timed in CPU seconds
 (the target is 300 s on one core).
 
-Usage: .venv/bin/python bench/bench_euler.py [--grids G0 G1 G2] [--training]
+Usage: .venv/bin/python bench/bench_euler.py [--grids G0 G1 G2] [--multigrid G1] [--training]
 """
 import argparse
 import os
@@ -22,7 +29,7 @@ sys.path.insert(0, os.path.join(ROOT, "src", "flutter_sim"))
 
 from flutter_sim.aero.euler import kernels  # noqa: E402
 from flutter_sim.aero.euler.grid import make_grid  # noqa: E402
-from flutter_sim.aero.euler.solver import EulerFlow  # noqa: E402
+from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings  # noqa: E402
 
 
 def best_time(function, repeats=7, number=5):
@@ -42,8 +49,13 @@ def bench_grid(name):
                          flow.wall_flux, flow.dsx, flow.dsy, flow.far, res)
 
     saved = flow.w.copy()
+    single = EulerFlow(flow.grid, 0.5, 1.25, SchemeSettings(multigrid_levels=1))
+    single.w = saved.copy()
 
     def iteration():
+        single.iterate()
+
+    def cycle():
         flow.iterate()
 
     def copy():
@@ -54,13 +66,61 @@ def bench_grid(name):
     iteration()
     t_residual, t_copy = best_time(residual), best_time(copy)
     t_iteration = best_time(iteration, repeats=3, number=3)
+    cycle()
+    t_cycle = best_time(cycle, repeats=3, number=3)
     flow.w = saved
     cells = flow.grid.cells
     megabytes = sum(array.nbytes for array in arrays) / 1e6
     print(f"{name}: {cells} cells; residual {t_residual * 1e3:.3f} ms = {cells / t_residual / 1e6:.2f} M cell-updates/s; "
           f"copy of the same {megabytes:.2f} MB {t_copy * 1e3:.3f} ms ({megabytes / 1e3 / t_copy:.1f} GB/s); "
           f"residual / copy = {t_residual / t_copy:.1f}; one 5-stage iteration {t_iteration * 1e3:.2f} ms "
-          f"= {cells / t_iteration / 1e6:.3f} M cell-iterations/s ({t_iteration / t_copy:.0f} x copy)")
+          f"= {cells / t_iteration / 1e6:.3f} M cell-iterations/s ({t_iteration / t_copy:.0f} x copy); one multigrid "
+          f"cycle ({len(flow._multigrid.shapes)} levels) {t_cycle * 1e3:.2f} ms = {t_cycle / t_iteration:.2f} iterations")
+
+
+def bench_multigrid(name):
+    from flutter_sim.aero.euler.motion import SEMICHORD, SectionKinematics
+    from flutter_sim.aero.euler.unsteady import DualTimeSettings, UnsteadyRun
+    grid = make_grid(name)
+    results = {}
+    for label, levels, cap in (("single grid", 1, 6000), ("multigrid", SchemeSettings().multigrid_levels, 6000)):
+        flow = EulerFlow(grid, 0.5, 1.25, SchemeSettings(multigrid_levels=levels))
+        start = time.process_time()
+        history = flow.solve_steady(max_iterations=cap, residual_drop=1e-5)
+        results[label] = time.process_time() - start
+        print(f"{name} steady, Mach 0.5, alpha 1.25: {label}: {len(history)} iterations, drop {history[-1] / history[0]:.1e}, "
+              f"{results[label]:.1f} s CPU, C_l {flow.steady_coefficients()['cl']:.6f}", flush=True)
+    print(f"{name} steady: single grid / multigrid CPU = {results['single grid'] / results['multigrid']:.1f} "
+          f"(the single grid capped at 6000 iterations if it did not reach 1e-5)")
+    base = EulerFlow(grid, 0.5, 0.0)
+    base.solve_steady(max_iterations=3000, residual_drop=1e-8)
+    kinematics = SectionKinematics(-0.4, 0.6, 1)
+    dt = 0.2 * SEMICHORD / 0.5
+    s = 0.2 * np.arange(1, 21)
+    phases = np.array([0.0, 1.0, 2.0])
+    frequencies = np.array([0.5, 0.4, 0.3])
+    displacement = 0.005 * np.sin(np.outer(s, frequencies) + phases)
+    rate = 0.005 * frequencies * np.cos(np.outer(s, frequencies) + phases)
+
+    def steps(levels, drop):
+        flow = EulerFlow(grid, 0.5, 0.0, SchemeSettings(multigrid_levels=levels))
+        flow.w = base.w.copy()
+        run = UnsteadyRun(flow, kinematics, dt, "transpiration", DualTimeSettings(inner_drop=drop, max_inner=400))
+        start = time.process_time()
+        loads = np.array([run.step(x, r) for x, r in zip(displacement, rate)])
+        return loads, (time.process_time() - start) / len(s), np.mean(run.inner_counts)
+
+    reference, _, _ = steps(SchemeSettings().multigrid_levels, 1e-5)
+    scale = np.abs(reference).max(axis=0)
+    default_drop = DualTimeSettings().inner_drop
+    cost = {}
+    for label, levels in (("single grid", 1), ("multigrid", SchemeSettings().multigrid_levels)):
+        loads, cost[label], inner = steps(levels, default_drop)
+        error = 100 * (np.abs(loads - reference).max(axis=0) / scale)
+        print(f"{name} 20 physical steps at inner drop {default_drop:g}: {label}: {cost[label]:.3f} s CPU per step, "
+              f"{inner:.1f} inner iterations per step, largest load error vs converged steps "
+              f"C_l {error[0]:.3f} %, C_m {error[1]:.3f} %, C_beta {error[2]:.3f} %", flush=True)
+    print(f"{name} unsteady: single grid / multigrid CPU per step = {cost['single grid'] / cost['multigrid']:.2f}")
 
 
 def bench_training():
@@ -80,10 +140,13 @@ def bench_training():
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grids", nargs="+", default=["G0", "G1", "G2"])
+    parser.add_argument("--multigrid", metavar="GRID")
     parser.add_argument("--training", action="store_true")
     args = parser.parse_args(argv)
     for name in args.grids:
         bench_grid(name)
+    if args.multigrid:
+        bench_multigrid(args.multigrid)
     if args.training:
         bench_training()
     return 0

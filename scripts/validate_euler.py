@@ -359,42 +359,50 @@ def section_rom(args):
         f"(C_l / C_m / C_beta); {cpu:.0f} s CPU for the training and the held-out runs."]))
 
 
-LOW_MACH_CASES = (0.3, 0.35, 0.4, 0.5)
+LOW_MACH_CASES = (0.3, 0.35, 0.4, 0.5, 0.8)
 LOW_MACH_ITERATIONS = 1500
+LOW_MACH_SCHEMES = (("single grid", "both directions", {"multigrid_levels": 1}),
+                    ("single grid", "around the airfoil only", {"multigrid_levels": 1, "normal_smoothing": 0.0}),
+                    ("multigrid (default)", "both directions", {}),
+                    ("multigrid", "around the airfoil only", {"normal_smoothing": 0.0}))
 
 
 def section_low_mach(args):
-    """Steady convergence from free stream at low Mach (alpha 0, G0 unless --grid): the residual
-    smoothing across the grid lines on (the scheme from Mach 0.5 up) and off (below 0.5)."""
+    """Steady convergence from free stream (alpha 0, G0 unless --grid), single grid against the
+    multigrid default, with and without the residual smoothing across the grid lines."""
     from flutter_sim.aero.euler.grid import make_grid
     from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings
     grid = make_grid(args.grid)
     rows = []
     for mach in LOW_MACH_CASES:
-        for label, scheme in (("both directions", SchemeSettings()),
-                              ("around the airfoil only", SchemeSettings(normal_smoothing=0.0))):
-            flow = EulerFlow(grid, mach, 0.0, scheme)
+        for iteration_label, smoothing_label, options in LOW_MACH_SCHEMES:
+            flow = EulerFlow(grid, mach, 0.0, SchemeSettings(**options))
             start = time.process_time()
             try:
-                history = flow.solve_steady(max_iterations=LOW_MACH_ITERATIONS, residual_drop=1e-14)
+                history = flow.solve_steady(max_iterations=LOW_MACH_ITERATIONS, residual_drop=1e-8)
                 relative = history / history[0]
-                row = [args.grid, mach, label, relative[:500].min(), relative[-1], len(history)]
+                row = [args.grid, mach, iteration_label, smoothing_label, relative[:500].min(), relative[-1], len(history)]
             except Exception as exc:   # a non-finite residual: the divergence being documented
-                row = [args.grid, mach, label, float("nan"), float("inf"), str(exc).split("iteration ")[-1]]
+                row = [args.grid, mach, iteration_label, smoothing_label, float("nan"), float("inf"),
+                       "diverged at " + str(exc).split("iteration ")[-1]]
             rows.append(row + [time.process_time() - start])
             print(rows[-1], flush=True)
-    _write_csv("low_mach.csv", ["grid", "mach", "smoothing", "min_drop_first_500", "drop_at_end", "iterations",
-                                "cpu_s"], rows)
-    lines = ["## Low-Mach steady convergence: residual smoothing across the grid lines", "",
-             f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, "
-             f"{LOW_MACH_ITERATIONS} iterations, default CFL 4 and smoothing 0.4; relative RMS density residual. "
-             "Smoothing across the grid lines (wall to far field) lets an acoustic mode grow below Mach 0.5; "
-             "`SchemeSettings.for_mach` leaves it out below Mach 0.5 (`NORMAL_SMOOTHING_MIN_MACH`; at 0.4 the G1 base flow of a ROM did not converge with it), where the "
-             "growth is fast or marginal, and keeps the scheme (and every cached result) unchanged from 0.5 up.", "",
-             "| grid | Mach | smoothing | lowest residual, first 500 it. | residual at the end | iterations | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]:.1e} | {r[4]:.1e} | {r[5]} | {r[6]:.0f} |" for r in rows]
-    _fragment("15_low_mach", "\n".join(lines))
+    name = f"low_mach_{args.grid}.csv"
+    _write_csv(name, ["grid", "mach", "iteration", "smoothing", "min_drop_first_500", "drop_at_end", "iterations",
+                      "cpu_s"], rows)
+    lines = [f"## Steady convergence, single grid and multigrid, low to transonic Mach ({args.grid})", "",
+             f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, at most "
+             f"{LOW_MACH_ITERATIONS} iterations (multigrid: cycles) or a residual drop of 1e-8; default CFL 4 and "
+             "smoothing 0.4; relative RMS density residual. On the single grid the smoothing across the grid lines "
+             "(wall to far field) lets an acoustic mode grow below Mach 0.5, so single-grid runs below 0.5 used to "
+             "leave it out. Multigrid (`SchemeSettings()`, 4 levels, `multigrid.py`) with the smoothing in both "
+             "directions damps that mode: the default is one scheme for all Mach numbers. Without the normal "
+             "smoothing multigrid is not robust (it diverges at Mach 0.3 on G0, and on G1 where the table "
+             "says so).", "",
+             "| grid | Mach | iteration | smoothing | lowest residual, first 500 | residual at the end | iterations | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]} | {r[4]:.1e} | {r[5]:.1e} | {r[6]} | {r[7]:.0f} |" for r in rows]
+    _fragment(f"15_low_mach_{args.grid}", "\n".join(lines))
 
 
 def section_tables(args):

@@ -20,8 +20,10 @@ at the sharp trailing edge, the faster the more levels (G1, 3 levels: from a nea
 steady flow to non-finite in 30 cycles; 2 levels: the residual doubles in 200 cycles), with
 bilinear or piecewise-constant prolongation, smoothed corrections, a smaller coarse-level CFL
 (down to 1) or a post-smoothing step alike; the single grid itself stalls there (its residual
-oscillates about 1e-3 of its start, the largest in the trailing-edge cells). At 0.8 the G0
-cycle still diverges, at 0.7 and below it converges: 0.6 is used.
+oscillates about 1e-3 of its start, the largest in the trailing-edge cells). Under-relaxed, from
+the same nearly converged flows over 100 cycles: G0 (3 levels) diverges at 0.8 and converges at
+0.7 (1e-2 of the start); G1 (4 levels) stalls at 0.7 and converges at 0.6 (1e-2): 0.6 is used.
+Corrections under-relaxed only in the trailing-edge cells diverge like full ones.
 
 The converged solution is that of the fine grid alone (the forcing functions vanish with the
 fine residual); only the path to it changes. The coarse levels' BDF2 term is 3 V w / (2 dt)
