@@ -30,6 +30,9 @@ HARMONIC_AMPLITUDE = 0.001   # per component [rad or h/b]; the sum peaks below 0
 HARMONIC_MODES = (("pitch", 1), ("plunge", 1), ("flap", 1), ("flap", 2), ("flap", 3), ("flap", 4))
 TARGET_MAGNITUDE, TARGET_PHASE_DEG = 0.05, 5.0
 ROM_RECORD_STEPS = 646 + 801   # physical steps of the 3211 training and held-out records at ds = 0.2
+# Multigrid cycles of a steady base flow to a residual drop of 1e-8, rounded up (measured: G1 from
+# free stream 1185 at Mach 0.5, G2 from the G1 flow 740): the cost estimate's steady part.
+BASE_FLOW_CYCLES = 1500
 
 
 def _write_csv(name, header, rows):
@@ -390,7 +393,6 @@ def grid_study(args):
     from flutter_sim.aeroelastic import AeroelasticModel
     from flutter_sim.flutter import find_flutter
     from flutter_sim.analysis import lowest_speed
-    from flutter_sim.aero.euler.source import STEADY_MAX_ITERATIONS
     from flutter_sim.structure import resolve_parameters
     params = resolve_parameters(args.preset)
     rows = []
@@ -431,13 +433,13 @@ def grid_study(args):
                   "(plain flap, Mach 0.5, transpiration), CPU seconds of one process on this shared machine "
                   f"(load average {os.getloadavg()[0]:.1f} on 2 cores at the end). A ROM is the two records "
                   f"(3211 training and held-out multisine, {ROM_RECORD_STEPS} steps) plus the steady base flow "
-                  f"(at most {STEADY_MAX_ITERATIONS} iterations on the grid, each about one inner iteration, plus "
+                  f"(about {BASE_FLOW_CYCLES} multigrid cycles on the grid, each about one inner iteration, plus "
                   "the coarser levels of the sequence): the estimate is records x CPU per step + "
-                  f"{STEADY_MAX_ITERATIONS} x CPU per inner iteration.", "",
+                  f"{BASE_FLOW_CYCLES} x CPU per inner iteration.", "",
                   "| grid | cells | steps | CPU per step [s] | mean inner iterations | started from | "
                   "ROM estimate [CPU min] |", "| --- | --- | --- | --- | --- | --- | --- |"]
         for c in costs:
-            estimate = ROM_RECORD_STEPS * c[3] + STEADY_MAX_ITERATIONS * c[3] / c[4]
+            estimate = ROM_RECORD_STEPS * c[3] + BASE_FLOW_CYCLES * c[3] / c[4]
             lines.append(f"| {c[0]} | {c[1]} | {c[2]} | {c[3]:.3f} | {c[4]:.1f} | {c[5]} | {estimate / 60:.0f} |")
     _fragment("50_grid", "\n".join(lines))
 
