@@ -94,3 +94,20 @@ def test_multigrid_inner_iterations_meet_a_tightly_converged_reference(g0):
     error_single = (np.abs(loads(1, 1e-2) - reference).max(axis=0) / scale).max()
     assert error_multigrid < 0.5 * error_single
     assert error_multigrid < 2e-3
+
+
+def test_a_steady_iteration_that_loses_its_convergence_is_a_divergence(g0, monkeypatch):
+    # Multigrid on G1 at Mach 0.85 reached 2.4e-8 of its first residual, then rose to 0.13 of it:
+    # that is named like a non-finite residual, and the steady sequence falls back to the single grid.
+    from flutter_sim.aero.euler import source
+    from flutter_sim.errors import InputError
+    flow = EulerFlow(g0, 0.85, 0.0)
+    residuals = iter([1.0, 1e-3, 1e-7, 1e-5, 2e-3])
+    monkeypatch.setattr(flow, "iterate", lambda: next(residuals))
+    with pytest.raises(InputError, match=r"diverged \(the residual rose to 2\.0e\+04 x its lowest\) at Mach 0.85, "
+                                         r"grid G0, steady iteration 4"):
+        flow.solve_steady(max_iterations=10, residual_drop=1e-12)
+    assert source._fallback(SchemeSettings()) == SchemeSettings(multigrid_levels=1)
+    single = SchemeSettings(multigrid_levels=1)
+    reduced = source._fallback(single)
+    assert (reduced.multigrid_levels, reduced.cfl, reduced.smoothing) == (1, pytest.approx(3.0), pytest.approx(0.3))

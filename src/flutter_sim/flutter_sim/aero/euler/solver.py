@@ -29,6 +29,10 @@ from . import kernels
 from .grid import make_grid, GRID_LEVELS
 
 GAMMA = kernels.GAMMA
+# A steady iteration whose residual rises this far above its lowest value has diverged (measured:
+# multigrid on G1 at Mach 0.85 reached 2.4e-8 of its first residual, then rose to 0.13 of it by
+# iteration 12,000; converging or stalling iterations stay far below the factor).
+LOST_CONVERGENCE_FACTOR = 1e4
 # The point-vortex far-field correction is centred at the quarter chord.
 VORTEX_CENTRE = (0.25, 0.0)
 
@@ -236,11 +240,16 @@ class EulerFlow:
         history = []
         first = None
         previous = None
+        lowest = np.inf
         for iteration in range(max_iterations):
             rms = self.iterate()
             if not np.isfinite(rms):
                 raise InputError(f"Euler solver diverged (non-finite residual) at Mach {self.mach:g}, "
                                  f"grid {self.grid.name}, steady iteration {iteration}")
+            lowest = min(lowest, rms)
+            if rms > LOST_CONVERGENCE_FACTOR * lowest:
+                raise InputError(f"Euler solver diverged (the residual rose to {rms / lowest:.1e} x its lowest) at "
+                                 f"Mach {self.mach:g}, grid {self.grid.name}, steady iteration {iteration}")
             history.append(rms)
             if first is None:
                 first = max(rms, 1e-300)

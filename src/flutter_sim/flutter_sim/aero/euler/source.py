@@ -89,8 +89,9 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
                     return flow, data["history"].copy()
         except (OSError, ValueError, KeyError):
             pass  # unreadable: recompute and overwrite
-    # On divergence (non-finite residual) the whole sequence restarts
-    # from free stream with CFL and smoothing reduced by a quarter, twice at most.
+    # On divergence (a non-finite residual, or one far above its lowest) the whole sequence restarts
+    # from free stream: multigrid falls back to the single grid, the single grid runs with CFL and
+    # smoothing reduced by a quarter; twice at most. The scheme that converged is stored with the flow.
     for attempt in range(RETRIES + 1):
         try:
             flow, history = _sequence(grid_name, mach, alpha_deg, scheme, residual_drop, max_iterations, progress,
@@ -99,8 +100,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
         except InputError:
             if attempt == RETRIES:
                 raise
-            scheme = replace(scheme, cfl=0.75 * scheme.cfl, smoothing=0.75 * scheme.smoothing,
-                             normal_smoothing=None if scheme.normal_smoothing is None else 0.75 * scheme.normal_smoothing)
+            scheme = _fallback(scheme)
     if cache:
         os.makedirs(cache_dir(), exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache_dir(), suffix=".npz.tmp")
@@ -115,6 +115,14 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
             raise
     flow.cache_key = key
     return flow, history
+
+
+def _fallback(scheme):
+    """The scheme a diverged steady sequence restarts with (see `steady_flow`)."""
+    if scheme.multigrid_levels > 1:
+        return replace(scheme, multigrid_levels=1)
+    return replace(scheme, cfl=0.75 * scheme.cfl, smoothing=0.75 * scheme.smoothing,
+                   normal_smoothing=None if scheme.normal_smoothing is None else 0.75 * scheme.normal_smoothing)
 
 
 def _sequence(grid_name, mach, alpha_deg, scheme, residual_drop, max_iterations, progress, coefficient_tolerance,
