@@ -33,12 +33,14 @@ import sys
 import time
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
     CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
     end_process, lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
+from flutter_sim.ros.cdr import measurement_fields
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
 
 #: Longest single wait for a measurement, and the longest the executor waits for a turn [ns].
@@ -101,11 +103,14 @@ class ControllerNode(Node):
         # the plant, which waits for this subscription, start no earlier.
         while self.command_pub.get_subscription_count() < self.command_readers:
             executor.spin_once(timeout_sec=0.002)
+        self.measurement_class = topics.MEASUREMENT.message_class()
         subscription = self.create_subscription(
-            topics.MEASUREMENT.message_class(), topics.MEASUREMENT.name, lambda msg: None,
+            self.measurement_class, topics.MEASUREMENT.name, lambda msg: None,
             topics.MEASUREMENT.qos.to_rclpy(), callback_group=NeverExecuted())
         self.get_logger().info(f"controller {self.controller.name} ready")
-        return SubscriptionWait(self, subscription)
+        # Taken as CDR bytes and read with flutter_sim.ros.cdr (rclpy's message conversion
+        # costs 20-30 us per measurement, on the loop's critical path).
+        return SubscriptionWait(self, subscription, with_publisher=True)
 
     def spin(self, executor):
         """Answer every measurement; the executor gets a turn between them at least every
@@ -122,9 +127,9 @@ class ControllerNode(Node):
         with self.subscribe_when_readers_matched(executor) as measurements:
             turn_due_ns = time.monotonic_ns() + EXECUTOR_TURN_NS
             while True:
-                taken = measurements.take()
+                taken = measurements.take_raw()
                 if taken is not None:
-                    self.on_measurement(taken[0], np)
+                    self.on_measurement_bytes(taken[0], np)
                 elif not measurements.wait(EXECUTOR_TURN_NS):
                     turn_due_ns = 0
                 if time.monotonic_ns() >= turn_due_ns:
@@ -155,18 +160,31 @@ class ControllerNode(Node):
         print(f"flutter_controller: error: {message}", file=sys.stderr, flush=True)
         raise ShutdownRequested(CONTROLLER_FAILED_STATUS)
 
+    def on_measurement_bytes(self, data, np):
+        """One measurement as CDR bytes (the fast path; any other layout through rclpy)."""
+        fields = measurement_fields(data)
+        if fields is None:
+            self.on_measurement(deserialize_message(data, self.measurement_class), np)
+        else:
+            step, plunge, pitch, flap, stamp_sec, stamp_nanosec = fields
+            self.answer_measurement(step, (plunge, pitch, flap), stamp_sec, stamp_nanosec, np)
+
     def on_measurement(self, msg, np):
-        if msg.step == 0 and self.seen_measurement:
+        stamp = msg.header.stamp
+        self.answer_measurement(msg.step, (msg.plunge, msg.pitch, msg.flap), stamp.sec, stamp.nanosec, np)
+
+    def answer_measurement(self, step, values, stamp_sec, stamp_nanosec, np):
+        if step == 0 and self.seen_measurement:
             self.controller.reset()
         self.seen_measurement = True
         # A fresh array, as the offline simulation hands over: a controller may keep it.
-        y = np.array((msg.plunge, msg.pitch, msg.flap))
+        y = np.array(values)
         command = self.command
-        command.step = msg.step
-        command.flap_angle = self.answer(msg.step, y)
+        command.step = step
+        command.flap_angle = self.answer(step, y)
         stamp = command.header.stamp
         if self.sim_time_stamps:
-            stamp.sec, stamp.nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            stamp.sec, stamp.nanosec = stamp_sec, stamp_nanosec
         else:
             stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
         self.command_pub.publish(command)

@@ -46,9 +46,11 @@ import os
 import time
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros import commands as verdicts
+from flutter_sim.ros.cdr import flap_command_fields
 from flutter_sim.ros.common import (
     CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, end_process,
     lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
@@ -103,8 +105,9 @@ class PlantNode(Node):
         self.clock_pub = (self.create_publisher(topics.CLOCK.message_class(), topics.CLOCK.name,
                                                 qos[topics.CLOCK.name]) if self.mode == LOCKSTEP else None)
         # Taken by the stepping loop itself (SubscriptionWait), never by the executor.
+        self.command_class = topics.FLAP_COMMAND.message_class()
         self.command_sub = self.create_subscription(
-            topics.FLAP_COMMAND.message_class(), topics.FLAP_COMMAND.name, lambda msg: None,
+            self.command_class, topics.FLAP_COMMAND.name, lambda msg: None,
             qos[topics.FLAP_COMMAND.name], callback_group=NeverExecuted())
         self.create_simulation_services()
 
@@ -238,10 +241,8 @@ class PlantNode(Node):
         k = self.k
         if k == self.plant.perturbation_step and self.scenario.pitch_rate_deg_s != 0.0:
             self.publish_event(topics.EVENT_PERTURBATION, k, f"pitch_rate_deg_s={self.scenario.pitch_rate_deg_s!r}")
-        if self.clock_pub is not None:
-            self.stamp(self.clock.clock, k)
-            self.clock_pub.publish(self.clock)
-        # The measurement first: it is on the loop's critical path, the truth is not.
+        # The measurement first: it is on the loop's critical path; the truth and /clock are not
+        # (published while the controller computes its answer).
         measurement = self.measurement
         stamp = measurement.header.stamp
         if self.mode == LOCKSTEP:
@@ -262,6 +263,9 @@ class PlantNode(Node):
         state.aero_state = truth["aero_state"].tolist()
         state.cl, state.cm, state.c_beta = truth["cl"], truth["cm"], truth["c_beta"]
         self.state_pub.publish(state)
+        if self.clock_pub is not None:
+            self.stamp(self.clock.clock, k)
+            self.clock_pub.publish(self.clock)
 
     def advance(self):
         """Apply the held command over [k, k+1]; publish step k+1 or end the scenario."""
@@ -278,26 +282,33 @@ class PlantNode(Node):
         else:
             self.end_run()
 
-    def handle_command(self, msg, info):
-        """One received command: latency, verdict, events."""
+    def handle_command(self, data, publisher_gid, received_ns, source_ns):
+        """One received command (its CDR bytes and publisher, :meth:`SubscriptionWait.take_raw`):
+        latency, verdict, events."""
         now_ns = time.monotonic_ns()
-        sent_ns = self.sent.sent_ns(msg.step)
-        if sent_ns is not None and msg.step <= self.k:
+        fields = flap_command_fields(data)
+        if fields is None:  # not the plain little-endian layout: rclpy reads it
+            msg = deserialize_message(data, self.command_class)
+            fields = msg.step, msg.flap_angle, msg.header.stamp.sec, msg.header.stamp.nanosec
+        step, flap_angle, stamp_sec, stamp_nanosec = fields
+        sent_ns = self.sent.sent_ns(step)
+        if sent_ns is not None and step <= self.k:
             self.latency.record(now_ns - sent_ns)
-        verdict = self.commands.offer(msg.step, msg.flap_angle, info["publisher_gid"])
+        verdict = self.commands.offer(step, flap_angle, publisher_gid)
         if verdict == verdicts.REJECTED_INTRUDER:
             self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
-                               f"step={msg.step} flap_angle={msg.flap_angle!r} reason=not_the_pinned_controller "
-                               f"publisher_gid={info['publisher_gid'].hex()} "
-                               f"publisher={self.publisher_name(info['publisher_gid'])}")
+                               f"step={step} flap_angle={flap_angle!r} reason=not_the_pinned_controller "
+                               f"publisher_gid={publisher_gid.hex()} "
+                               f"publisher={self.publisher_name(publisher_gid)}")
         elif verdict in verdicts.REJECTIONS:
             reason = "not finite" if verdict == verdicts.REJECTED_NOT_FINITE else \
-                f"answers step {msg.step} not yet measured (at {self.k})"
+                f"answers step {step} not yet measured (at {self.k})"
             self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
-                               f"step={msg.step} flap_angle={msg.flap_angle!r} reason={reason.replace(' ', '_')}")
-        elif verdict == verdicts.LATE and msg.step in self._unexplained_misses and sent_ns is not None:
-            del self._unexplained_misses[msg.step]
-            self.miss_causes[self.late_command_cause(msg, info)] += 1
+                               f"step={step} flap_angle={flap_angle!r} reason={reason.replace(' ', '_')}")
+        elif verdict == verdicts.LATE and step in self._unexplained_misses and sent_ns is not None:
+            del self._unexplained_misses[step]
+            self.miss_causes[self.late_command_cause(step, stamp_sec * 1_000_000_000 + stamp_nanosec,
+                                                     received_ns)] += 1
 
     def command_publishers(self):
         """``{gid: "namespace/node"}`` of the publishers of the command topic now."""
@@ -321,13 +332,11 @@ class PlantNode(Node):
         self.commands.pin(publishers if publishers else None)
         return publishers
 
-    def late_command_cause(self, msg, info):
+    def late_command_cause(self, step, command_stamp_ns, received_ns):
         """Where a real-time command that came too late lost its time: in the controller
         (measurement out to command out, both wall-clock stamps) or on the way back (DDS)."""
-        measured_to_sent_ns = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                               - self._stamp_of_step(msg.step))
-        sent_to_received_ns = info["received_timestamp"] - (msg.header.stamp.sec * 1_000_000_000
-                                                            + msg.header.stamp.nanosec)
+        measured_to_sent_ns = command_stamp_ns - self._stamp_of_step(step)
+        sent_to_received_ns = received_ns - command_stamp_ns
         return "controller" if measured_to_sent_ns >= sent_to_received_ns else "dds"
 
     def _stamp_of_step(self, step):
@@ -360,7 +369,7 @@ class PlantNode(Node):
     def run_lockstep(self, last_step, until_ns):
         commands, wait = self.commands, self.commands_wait
         while self.k < last_step and not self.ended:
-            taken = wait.take()
+            taken = wait.take_raw()
             if taken is not None:
                 self.handle_command(*taken)
                 if commands.answered:
@@ -389,7 +398,7 @@ class PlantNode(Node):
             self.gc_watch.clear()
             # Deadline-aware wait: take commands as they come, never wait past the deadline.
             while True:
-                taken = wait.take()
+                taken = wait.take_raw()
                 if taken is not None:
                     self.handle_command(*taken)
                     continue

@@ -187,6 +187,11 @@ class SubscriptionWait:
         message = data if self._raw else deserialize_message(data, self._msg_type)
         return message, {"publisher_gid": gid, "received_timestamp": received_ns, "source_timestamp": sent_ns}
 
+    def take_raw(self):
+        """With ``with_publisher``: the next ``(cdr_bytes, publisher_gid, received_ns, source_ns)``
+        (:meth:`PublisherTake.take`, no deserialization), or None if none is there."""
+        return self._publisher_take.take()
+
     def wait(self, timeout_ns):
         """Block until a message is ready, a signal arrives or `timeout_ns` [ns] pass.
 
