@@ -42,6 +42,7 @@ from flutter_sim.ros.common import (
 )
 from flutter_sim.ros.cdr import measurement_fields
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
+from flutter_sim.ros.realtime import loop_cpus, pin_threads, unpinned
 
 #: Longest single wait for a measurement, and the longest the executor waits for a turn [ns].
 EXECUTOR_TURN_NS = 20_000_000
@@ -66,6 +67,9 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(command_class, topics.FLAP_COMMAND.name,
                                                  topics.FLAP_COMMAND.qos.to_rclpy())
         self.create_service(LoadWorld, topics.CONTROLLER_LOAD_WORLD.name, self.on_load_world)
+        # On the plant's CPU (flutter_sim.ros.realtime.loop_cpus), once the middleware's threads exist.
+        self.cpus = loop_cpus(options["cpu_affinity"], "controller")
+        pin_threads(self.cpus)
 
     def load_controller(self, scenario, options):
         """The controller of `options` (``controller``, ``controller_options_json``) for `scenario`."""
@@ -89,7 +93,8 @@ class ControllerNode(Node):
         try:
             scenario, own = split_scenario_parameters(
                 mapping, ("controller", "controller_options_json"), "flutter_controller")
-            self.load_controller(scenario, own)
+            with unpinned(self.cpus):  # designed on any CPU, in parallel with the plant's build
+                self.load_controller(scenario, own)
         except InputError as exc:
             response.result.result, response.result.error_message = response.RESOURCE_PARSE_ERROR, str(exc)
             return response

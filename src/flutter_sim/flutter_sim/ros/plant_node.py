@@ -56,7 +56,9 @@ from flutter_sim.ros.common import (
     lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait, endpoint_gid
-from flutter_sim.ros.realtime import GcWatch, LatencyHistogram, StepClock, configure_realtime
+from flutter_sim.ros.realtime import (
+    GcWatch, LatencyHistogram, StepClock, configure_realtime, loop_cpus, pin_threads, unpinned,
+)
 
 #: Parameters a LoadWorld request may set besides the scenario fields.
 LOADABLE_PARAMETERS = ("step_timeout_s", "summary_file")
@@ -124,6 +126,9 @@ class PlantNode(Node):
         self.overruns = 0
         self.gc_watch = GcWatch()
         self.realtime_setup = None
+        # Pinned once its threads (the middleware's too) exist; threads started later inherit it.
+        self.cpus = loop_cpus(options["cpu_affinity"], "plant")
+        self.affinity = pin_threads(self.cpus)
 
         self.sim_state = None           # set from the SimulationState constants below
         self.k = 0                      # step whose measurement is out, awaiting its command
@@ -202,7 +207,7 @@ class PlantNode(Node):
         if self.mode == REALTIME:
             cpus = [cpu for cpu in self.get_parameter("realtime_cpus").value if cpu >= 0]
             self.realtime_setup = configure_realtime(self.get_parameter("realtime_priority").value,
-                                                     cpus or None)
+                                                     cpus or self.cpus)
             refused = {key: value for key, value in self.realtime_setup.items() if value.startswith("refused")}
             if refused:  # said once, here; the summary repeats it
                 self.get_logger().warning(f"real-time set-up refused by the kernel: {refused}")
@@ -483,6 +488,7 @@ class PlantNode(Node):
             "miss_causes": miss_causes if self.mode == REALTIME else None,
             "gc_collections": self.gc_watch.collections,
             "realtime_setup": self.realtime_setup,
+            "cpu_affinity": self.affinity,
             # Resident memory from step 1000 to the last step: flat if nothing grows with the steps.
             "rss_growth_bytes": None if self.rss_after_start is None else self.rss_at_end - self.rss_after_start,
             "timeline_unix_s": dict(self.timeline),
@@ -664,7 +670,8 @@ class PlantNode(Node):
             return self._result(response, self.Result.INCORRECT_STATE, "load_world needs the plant stopped or paused")
         try:
             scenario, own = split_scenario_parameters(mapping, LOADABLE_PARAMETERS, "flutter_plant")
-            self.load_scenario(scenario, own)
+            with unpinned(self.cpus):  # built on any CPU, in parallel with the controller's design
+                self.load_scenario(scenario, own)
         except InputError as exc:
             return self._result(response, response.RESOURCE_PARSE_ERROR, str(exc))
         self.reset_run(announce=False)

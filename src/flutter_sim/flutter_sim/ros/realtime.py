@@ -9,6 +9,7 @@ each and reports what it granted or refused (a container may refuse ``SCHED_FIFO
 :class:`LatencyHistogram` and :class:`StepClock` hold fixed-size arrays allocated once, so a
 run of an hour needs the same memory as one of a second.
 """
+import contextlib
 import ctypes
 import errno
 import gc
@@ -69,21 +70,88 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
             report["mlockall"] = _refusal(OSError(ctypes.get_errno(), ""))
     else:
         report["mlockall"] = "not requested"
-    if cpus is not None:
-        try:
-            for tid in threads:
-                os.sched_setaffinity(tid, set(cpus))
-            report["affinity"] = f"granted cpus {sorted(os.sched_getaffinity(0))}"
-        except OSError as exc:
-            report["affinity"] = _refusal(exc)
-    else:
-        report["affinity"] = "not requested"
+    report["affinity"] = pin_threads(cpus)
     # Everything built so far (model, messages, rclpy objects) lives for the whole run: moved
     # out of the collector's generations, a collection during the loop scans only new objects.
     gc.collect()
     gc.freeze()
     report["gc"] = f"frozen {gc.get_freeze_count()} objects"
     return report
+
+
+#: Roles whose processes share the loop's CPU (:func:`loop_cpus`).
+LOOP_ROLES = ("plant", "controller")
+
+
+def loop_cpus(spec, role, allowed=None):
+    """The CPUs a project node pins itself to, from its ``cpu_affinity`` parameter.
+
+    ``"auto"``: the loop's two nodes (plant and controller, :data:`LOOP_ROLES`) share the last
+    CPU the process may use and every other role (the recorder) gets the others, so the loop's
+    wake-ups stay on one CPU and the recorder never preempts them. On this 2-vCPU VM a message
+    that wakes a process on the other vCPU costs about as much as the rest of the round trip:
+    the bench's ping-pong (``waitset``) did 1,330-1,550 round trips/s with both ends on one CPU
+    and 690-780/s on two (unpinned 1,190-1,490/s; load 5). With one CPU: None.
+    ``"none"`` or ``""``: None (leave the affinity alone). Else comma-separated CPU numbers.
+
+    Raises
+    ------
+    flutter_sim.errors.InputError
+        Anything else, or CPUs outside the allowed set.
+    """
+    from flutter_sim.errors import InputError
+
+    allowed = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
+    text = str(spec).strip().lower()
+    if text in ("", "none"):
+        return None
+    if text == "auto":
+        if len(allowed) < 2:
+            return None
+        return [allowed[-1]] if role in LOOP_ROLES else allowed[:-1]
+    try:
+        cpus = sorted({int(part) for part in text.split(",")})
+    except ValueError:
+        raise InputError(f"{role}: cpu_affinity must be 'auto', 'none' or CPU numbers like '0,1', got {spec!r}") from None
+    outside = [cpu for cpu in cpus if cpu not in allowed]
+    if outside:
+        raise InputError(f"{role}: cpu_affinity {spec!r} names CPUs {outside} outside the allowed {allowed}")
+    return cpus
+
+
+def pin_threads(cpus):
+    """Set the affinity of every thread of this process to `cpus` (None: nothing); the report
+    string ``"granted cpus [...]"``, ``"refused: ..."`` or ``"not requested"``. Threads started
+    later inherit it from the thread that starts them."""
+    if cpus is None:
+        return "not requested"
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                os.sched_setaffinity(int(tid), set(cpus))
+            except ProcessLookupError:
+                pass  # a thread that ended meanwhile
+        return f"granted cpus {sorted(os.sched_getaffinity(0))}"
+    except OSError as exc:
+        return _refusal(exc)
+
+
+#: The CPUs this process may use, as it started (before any pinning).
+_ALLOWED_AT_START = frozenset(os.sched_getaffinity(0))
+
+
+@contextlib.contextmanager
+def unpinned(cpus):
+    """Every CPU the process started with while inside (a run's model build or design between
+    runs), then back on `cpus` (None: nothing changes)."""
+    if cpus is None:
+        yield
+        return
+    pin_threads(sorted(_ALLOWED_AT_START))
+    try:
+        yield
+    finally:
+        pin_threads(cpus)
 
 
 class LatencyHistogram:

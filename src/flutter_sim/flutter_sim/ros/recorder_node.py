@@ -120,6 +120,11 @@ class RecorderNode(Node):
         self.create_timer(flush_period_s, lambda: self.bag is not None and self._guarded(self.bag.flush))
         if self.ready_file:
             self.ready_timer = self.create_timer(0.002, self._check_ready)
+        # Off the loop's CPU (flutter_sim.ros.realtime.loop_cpus: "auto" puts it on the others).
+        from flutter_sim.ros.realtime import loop_cpus, pin_threads
+
+        pin_threads(loop_cpus(self.declare_parameter("cpu_affinity", RECORDER_DEFAULTS["cpu_affinity"]).value,
+                              "recorder"))
 
     def open_bag(self, bag_dir, custom_data):
         from flutter_sim.recording import BagWriter
