@@ -68,7 +68,7 @@ class ControllerNode(Node):
                                                  topics.FLAP_COMMAND.qos.to_rclpy())
         self.create_service(LoadWorld, topics.CONTROLLER_LOAD_WORLD.name, self.on_load_world)
         # On the plant's CPU (flutter_sim.ros.realtime.loop_cpus), once the middleware's threads exist.
-        self.cpus = loop_cpus(options["cpu_affinity"], "controller")
+        self.cpus = loop_cpus(options["cpu_affinity"], "controller", realtime=mode == REALTIME)
         pin_threads(self.cpus)
 
     def load_controller(self, scenario, options):

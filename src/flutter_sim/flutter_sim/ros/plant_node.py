@@ -71,6 +71,11 @@ QUIT_FLUSH_NS = 100_000_000
 LINGER_FOR_RECORDER_S = 10.0
 #: How long the playing loop runs before the executor gets a turn (services, timers) [ns].
 EXECUTOR_TURN_NS = 20_000_000
+#: Real time: the executor's turn is taken after a step's answer if this much time remains
+#: before the deadline [ns] (a turn of the plant's executor took about 200 us, load 5)...
+TURN_SLACK_NS = 400_000
+#: ... or after the step once it is this late [ns] (no answers: a controller gone).
+TURN_OVERDUE_NS = 50_000_000
 #: Longest single wait of the lock-step loop [ns] (then it checks that a controller exists).
 LOCKSTEP_POLL_NS = 10_000_000
 #: Miss causes of real-time steps (see ``PlantNode.classify_miss``).
@@ -127,12 +132,13 @@ class PlantNode(Node):
         self.gc_watch = GcWatch()
         self.realtime_setup = None
         # Pinned once its threads (the middleware's too) exist; threads started later inherit it.
-        self.cpus = loop_cpus(options["cpu_affinity"], "plant")
+        self.cpus = loop_cpus(options["cpu_affinity"], "plant", realtime=self.mode == REALTIME)
         self.affinity = pin_threads(self.cpus)
 
         self.sim_state = None           # set from the SimulationState constants below
         self.k = 0                      # step whose measurement is out, awaiting its command
         self.run_started = False        # the current run's start event and measurement 0 are out
+        self.state_pending = False      # real time: step k's state goes out once it is answered
         self.ended = False
         self.loop_wall_ns = 0           # time spent stepping (playing or stepping by service)
         self._loop_time_from_ns = None
@@ -260,9 +266,17 @@ class PlantNode(Node):
         self.sent.mark(k)
         self.measurement_pub.publish(measurement)
         self.step_deadline_ns = time.monotonic_ns() + self.step_timeout_ns
+        self.state_pending = True
+        if self.mode == LOCKSTEP:  # while the controller computes; in real time once answered
+            self.publish_state()
+
+    def publish_state(self):
+        """The truth of step k (same stamp as its measurement), then, in lock-step, ``/clock``."""
+        self.state_pending = False
+        k = self.k
         truth = self.plant.truth()
         state = self.state
-        state.header.stamp = stamp
+        state.header.stamp = self.measurement.header.stamp
         state.step = k
         state.structural_state = truth["structural_state"].tolist()
         state.aero_state = truth["aero_state"].tolist()
@@ -396,6 +410,12 @@ class PlantNode(Node):
                     self.advance()
 
     def run_realtime(self, last_step, until_ns):
+        """Real-time steps. Step k's measurement is out when its loop starts; the loop takes
+        commands until the deadline t0 + (k + 1) dt. Between the measurement and the answer the
+        plant does nothing else: the state of step k goes out once the answer is in (or at the
+        deadline), and the executor's turn (about 200 us of Python) is taken after the answer
+        too, when at least :data:`TURN_SLACK_NS` remain before the deadline (else after the step,
+        at the latest :data:`TURN_OVERDUE_NS` after it was due)."""
         commands, wait, dt_ns = self.commands, self.commands_wait, self.dt_ns
         self._wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
         while self.k < last_step and not self.ended:
@@ -406,11 +426,18 @@ class PlantNode(Node):
                 taken = wait.take_raw()
                 if taken is not None:
                     self.handle_command(*taken)
+                    if commands.answered:
+                        if self.state_pending:
+                            self.publish_state()
+                        if time.monotonic_ns() > until_ns and deadline_ns - time.monotonic_ns() > TURN_SLACK_NS:
+                            return  # the executor's turn now; the next call goes on with this step
                     continue
                 now_ns = time.monotonic_ns()
                 if now_ns >= deadline_ns:
                     break
                 wait.wait(deadline_ns - now_ns)
+            if self.state_pending:
+                self.publish_state()
             lateness_ns = now_ns - deadline_ns
             self.wake_lateness.record(lateness_ns)
             if lateness_ns > dt_ns:
@@ -420,7 +447,7 @@ class PlantNode(Node):
                                    f"step={self.k} held_flap_angle={commands.command!r}")
                 self.classify_miss(lateness_ns)
             self.advance()
-            if time.monotonic_ns() > until_ns:
+            if time.monotonic_ns() > until_ns + TURN_OVERDUE_NS:
                 return
 
     def classify_miss(self, lateness_ns):
@@ -569,6 +596,7 @@ class PlantNode(Node):
         self._loop_time_from_ns = None
         self.k = 0
         self.run_started = False
+        self.state_pending = False
         self.ended = False
         if announce:
             self.publish_event(topics.EVENT_RESET, 0, "step=0")

@@ -83,7 +83,7 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
 LOOP_ROLES = ("plant", "controller")
 
 
-def loop_cpus(spec, role, allowed=None):
+def loop_cpus(spec, role, realtime=False, allowed=None):
     """The CPUs a project node pins itself to, from its ``cpu_affinity`` parameter.
 
     ``"auto"``: the loop's two nodes (plant and controller, :data:`LOOP_ROLES`) share the last
@@ -91,7 +91,10 @@ def loop_cpus(spec, role, allowed=None):
     wake-ups stay on one CPU and the recorder never preempts them. On this 2-vCPU VM a message
     that wakes a process on the other vCPU costs about as much as the rest of the round trip:
     the bench's ping-pong (``waitset``) did 1,330-1,550 round trips/s with both ends on one CPU
-    and 690-780/s on two (unpinned 1,190-1,490/s; load 5). With one CPU: None.
+    and 690-780/s on two (unpinned 1,190-1,490/s; load 5). With one CPU: None. In real-time
+    mode (`realtime`) the loop's nodes stay unpinned: their SCHED_FIFO threads then move to
+    whichever CPU is free (15 s at 1 kHz, load 4-5: pinned to one CPU 320 and 531 missed
+    deadlines, mostly ``controller``; unpinned 140 and 159).
     ``"none"`` or ``""``: None (leave the affinity alone). Else comma-separated CPU numbers.
 
     Raises
@@ -108,7 +111,9 @@ def loop_cpus(spec, role, allowed=None):
     if text == "auto":
         if len(allowed) < 2:
             return None
-        return [allowed[-1]] if role in LOOP_ROLES else allowed[:-1]
+        if role in LOOP_ROLES:
+            return None if realtime else [allowed[-1]]
+        return allowed[:-1]
     try:
         cpus = sorted({int(part) for part in text.split(",")})
     except ValueError:
