@@ -6,6 +6,7 @@ project's own bag code; the offline references come from `flutter_controller.sim
 """
 import functools
 import glob
+import json
 import os
 import signal
 import subprocess
@@ -40,6 +41,7 @@ USER_CONTROLLERS = '''
 import math
 import os
 import signal
+import time
 
 from flutter_controller.interface import Controller
 
@@ -59,6 +61,30 @@ class NanBurst(Controller):
         if 10 <= step < 15:
             return float("nan")
         return self.amplitude * math.sin(0.05 * step)
+
+
+class LqgAfterIntruderSeen(Controller):
+    """The LQG, answering measurement `wait_at_step` only once the file `seen_file` exists
+    (at most 25 s): the rogue of the intruder test writes it when the plant has rejected one of
+    its commands, so the run cannot end before the plant has discovered the intruder."""
+
+    name = "lqg"
+
+    def __init__(self, context, seen_file, wait_at_step=150):
+        from flutter_controller.builtin import make_controller
+
+        self.inner = make_controller("lqg", context.scenario)
+        self.seen_file, self.wait_at_step = seen_file, wait_at_step
+
+    def reset(self):
+        self.inner.reset()
+
+    def on_measurement(self, step, y):
+        if step == self.wait_at_step:
+            deadline = time.monotonic() + 25.0
+            while not os.path.exists(self.seen_file) and time.monotonic() < deadline:
+                time.sleep(0.001)
+        return self.inner.on_measurement(step, y)
 
 
 class DiesAtStep100(Controller):
@@ -305,9 +331,17 @@ from rclpy.node import Node
 
 from flutter_sim import topics
 
+seen_file = sys.argv[1]
 rclpy.init()
 node = Node("rogue")
 state = {"commands": None, "events": None, "forged_end": False}
+
+
+def on_event(event):
+    # The plant has discovered this intruder and rejected a command of it: the test's
+    # controller may go on (LqgAfterIntruderSeen).
+    if event.kind == "command_rejected":
+        open(seen_file, "w").close()
 
 
 def on_measurement(msg):
@@ -327,6 +361,7 @@ def on_measurement(msg):
 
 node.create_subscription(topics.MEASUREMENT.message_class(), topics.MEASUREMENT.name, on_measurement,
                          topics.MEASUREMENT.qos.to_rclpy())
+node.create_subscription(topics.EVENTS.message_class(), topics.EVENTS.name, on_event, topics.EVENTS.qos.to_rclpy())
 try:
     rclpy.spin(node)
 except BaseException:
@@ -334,16 +369,24 @@ except BaseException:
 """
 
 
-def test_rogue_publisher_changes_nothing_but_rejection_events_and_a_forged_end_does_not_end_the_run(tmp_path):
+def test_rogue_publisher_changes_nothing_but_rejection_events_and_a_forged_end_does_not_end_the_run(
+        tmp_path, user_module_dir):
     script = tmp_path / "rogue.py"
     script.write_text(ROGUE)
+    seen_file = tmp_path / "intruder_rejected"
     with ros_runtime.isolated_domain() as domain_id, pytest.MonkeyPatch.context() as patch:
         # run_scenario reuses the lease named in the environment: the rogue is on the run's domain.
         patch.setenv(ros_runtime.INHERITED_DOMAIN_VARIABLE, str(domain_id))
-        rogue = subprocess.Popen([PYTHON, str(script)], env=ros_runtime.ros_environment(domain_id),
+        rogue = subprocess.Popen([PYTHON, str(script), str(seen_file)], env=ros_runtime.ros_environment(domain_id),
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            summary = run_scenario(SHORT, str(tmp_path / "bag"))
+            # The rogue's writer appears only after the start barrier; when the plant discovers it
+            # is up to DDS (measured at load 7-8: from step 0 to 73, 0-222 ms, and once not within
+            # the 300 steps of the run). So the LQG holds its answer to step 150 until the plant
+            # has rejected a rogue command (a generous step timeout for that wait).
+            summary = run_scenario(SHORT, str(tmp_path / "bag"), plant={"step_timeout_s": 30.0}, controller={
+                "controller": "user_controllers:LqgAfterIntruderSeen",
+                "controller_options_json": json.dumps({"seen_file": str(seen_file)})})
         finally:
             rogue.terminate()
             rogue.wait(10)
@@ -351,7 +394,7 @@ def test_rogue_publisher_changes_nothing_but_rejection_events_and_a_forged_end_d
     bag = read_bag(summary["bag"])
     n = SHORT.n_steps
     assert summary["steps"] == n and summary["missed_steps"] == 0
-    assert summary["intruder_commands"] > 0
+    assert seen_file.exists() and summary["intruder_commands"] > 0
     # The forged end (sent at step >= 100) did not end the recording: every step is there.
     assert len(bag["/flutter/measurement"]) == n == len(bag["/flutter/state"])
     # The loop is exactly the run without the intruder.
