@@ -6,10 +6,14 @@ section's summary), each with the load average when its measurement started (the
 shared: numbers measured under load say so). ``--sections`` runs some of them (default: all):
 
 1. ``lockstep``: plant steps per second of the lock-step graph (plant, LQG controller node,
-   recorder; loop time from the plant's summary; one graph kept up for every round) divided
+   recorder; loop time from the plant's summary; a graph started for each round after its
+   baseline, see :func:`lockstep_rounds`) divided
    by the round trips per second of a bare two-process rclpy ping-pong with the same message
    types, QoS and executor, alternating over ``--rounds`` rounds. Targets: >= 0.8 in every
-   round, median >= 0.9. ``ratio_to_ping_pong_waitset`` (first round) compares with a bare loop
+   round, median >= 0.9. A ping-pong that stalls on its 1 s wait (under 100 round trips/s) is
+   measured again, at most twice, and its stalled rates are printed (``stalled_ping_pongs_per_s``).
+   ``per_step``: each node process's CPU time, run-queue wait and
+   involuntary context switches per step (``/proc/<pid>/task/*/schedstat``), where the time goes. ``ratio_to_ping_pong_waitset`` (first round) compares with a bare loop
    that waits like the graph's nodes (``flutter_sim.ros.rclpy_adapter.SubscriptionWait``).
 2. ``realtime``: ``--realtime-s`` (60) seconds at 1 kHz with the recorder: missed
    deadlines, command latency p50/p99/max, the misses by cause (``timer``: the loop woke or
@@ -17,9 +21,11 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    ``dds``: where the late command lost its time; ``no_command``), the loop's wake lateness,
    plant memory growth over the run, what the kernel granted (SCHED_FIFO, mlockall). Then
    ``--realtime-bare-s`` seconds without the recorder ("nothing else running": the recorder's
-   share is the difference), and ``timer_floor``: a process doing nothing but a SCHED_FIFO
-   1 kHz deadline wait for ``--timer-floor-s`` seconds, i.e. the wake-up lateness this machine
-   (kernel, hypervisor, other load) imposes on any loop, ours or not.
+   share is the difference), and ``timer_floor``: one process per CPU, at the same time, doing
+   nothing but a SCHED_FIFO 1 kHz deadline wait for ``--timer-floor-s`` seconds, i.e. the
+   wake-up lateness this machine (kernel, hypervisor, other load) imposes on any loop, ours or
+   not; ``either_cpu_late_slots`` counts the milliseconds in which at least one CPU woke over
+   0.5 ms late (the loop needs both).
 3. ``run_time``: one 1 s scenario from the command line to a finalized bag, as a user types
    it, cold (``scripts/flutter launch --duration 1``: three processes started; with the
    launcher's per-phase breakdown), against the same run on a graph already up
@@ -143,20 +149,23 @@ time.sleep(0.5)
 TIMER_FLOOR = """
 import json, os, sys, time
 from flutter_sim.ros.realtime import LatencyHistogram, configure_realtime
-duration_s = float(sys.argv[1])
-setup = configure_realtime()
+duration_s, cpu, start = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+setup = configure_realtime(cpus=None if cpu < 0 else [cpu])
 lateness = LatencyHistogram()
 dt_ns = 1_000_000
-start = time.monotonic_ns()
-late = 0
+late_slots = []   # 1 ms slots (from the common start) in which this CPU's wake came > dt/2 late
+while time.monotonic_ns() < start:
+    time.sleep(0.001)
 for k in range(int(duration_s * 1000)):
     deadline = start + (k + 1) * dt_ns
     while (now := time.monotonic_ns()) < deadline:
         time.sleep(max(deadline - now, 0) * 1e-9)
     lateness.record(now - deadline)
-    late += now - deadline > dt_ns // 2
-print(json.dumps({"wakes": lateness.n, "later_than_half_dt": late, "lateness_us": lateness.summary_us(),
-                  "realtime_setup": setup}))
+    if now - deadline > dt_ns // 2:
+        late_slots.append(k)
+print(json.dumps({"wakes": lateness.n, "later_than_half_dt": len(late_slots), "lateness_us": lateness.summary_us(),
+                  "over_100_us": int(lateness.counts[100:].sum()), "over_200_us": int(lateness.counts[200:].sum()),
+                  "late_slots": late_slots, "realtime_setup": setup}))
 """
 
 
@@ -191,23 +200,78 @@ def ping_pong_rate(count, budget_s, waiting="executor"):
     return float(ping.stdout.strip().splitlines()[-1])
 
 
+def process_cpu(pids):
+    """``{name: (cpu_ns, runqueue_wait_ns, involuntary_switches)}`` summed over each process's
+    threads (``/proc/<pid>/task/*/schedstat`` and ``status``)."""
+    totals = {}
+    for name, pid in pids.items():
+        cpu = wait = switches = 0
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            try:
+                with open(f"/proc/{pid}/task/{tid}/schedstat") as file:
+                    run_ns, wait_ns, _ = map(int, file.read().split())
+                with open(f"/proc/{pid}/task/{tid}/status") as file:
+                    involuntary = next(int(line.split()[1]) for line in file if line.startswith("nonvoluntary"))
+            except (FileNotFoundError, StopIteration):
+                continue
+            cpu, wait, switches = cpu + run_ns, wait + wait_ns, switches + involuntary
+        totals[name] = (cpu, wait, switches)
+    return totals
+
+
+def per_step(before, after, steps):
+    """CPU and run-queue wait [us] and involuntary switches per step of each process."""
+    return {name: {"cpu_us": round((after[name][0] - before[name][0]) / steps / 1e3, 1),
+                   "runqueue_wait_us": round((after[name][1] - before[name][1]) / steps / 1e3, 1),
+                   "preempted": round((after[name][2] - before[name][2]) / steps, 2)} for name in after}
+
+
+#: A ping-pong slower than this [round trips/s] stalled on its 1 s wait (measured: 1-33/s in
+#: some rounds while the same machine did 400-3,000/s before and after): measured again.
+STALLED_PING_PONG_PER_S = 100.0
+
+
+def sane_ping_pong_rate(count, budget_s, waiting="executor", attempts=3):
+    """(rate, [stalled rates]) of :func:`ping_pong_rate`, measured again (at most `attempts`
+    times) when it stalled; every stalled rate is reported, none is hidden."""
+    stalled = []
+    for _ in range(attempts):
+        rate = ping_pong_rate(count, budget_s, waiting)
+        if rate >= STALLED_PING_PONG_PER_S:
+            return rate, stalled
+        stalled.append(rate)
+    return rate, stalled[:-1]
+
+
 def lockstep_rounds(args, bag_dir):
+    """Each round: the ping-pong baseline with no graph up, then a graph started for the round
+    (a short warm-up run, then the measured run) and stopped. With a graph kept up (idle) during
+    the baseline the ping-pong stalled on its 1 s wait (measured: 498 round trips/s alone, 52
+    and 2.6/s with an idle graph up, 363/s alone again; load 6): the graph is up only for its runs."""
     from flutter_controller.launcher import GraphSession
     from flutter_sim.scenario import Scenario
 
     scenario = Scenario(speed_ratio=1.1, duration_s=args.steps * 1e-3)
+    warm_up = scenario.with_changes(duration_s=0.2)
     ratios = []
-    with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
-        for index in range(args.rounds):
-            loadavg = load()
-            baseline = ping_pong_rate(args.steps, args.ping_pong_max_s)
-            waitset = ping_pong_rate(args.steps, args.ping_pong_max_s, waiting="waitset") if index == 0 else None
+    for index in range(args.rounds):
+        loadavg = load()
+        baseline, stalled = sane_ping_pong_rate(args.steps, args.ping_pong_max_s)
+        waitset = (sane_ping_pong_rate(args.steps, args.ping_pong_max_s, waiting="waitset")[0]
+                   if index == 0 else None)
+        with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
+            graph.run(warm_up, os.path.join(bag_dir, f"lockstep{index}_warm"))  # every DDS path in use once
+            pids = {name: child.pid for name, child in graph.supervisor.children.items()}
+            before = process_cpu(pids)
             summary = graph.run(scenario, os.path.join(bag_dir, f"lockstep{index}"))
-            ratios.append(summary["steps_per_s"] / baseline)
-            emit("lockstep", round=index, load=loadavg, graph_steps_per_s=summary["steps_per_s"],
-                 ping_pong_round_trips_per_s=baseline, ratio=ratios[-1],
-                 ratio_to_ping_pong_waitset=None if waitset is None else summary["steps_per_s"] / waitset,
-                 graph_latency_us=summary["latency_us"], missed_steps=summary["missed_steps"])
+            # Whole run (load, play, finalize): the loop's steps dominate it.
+            cost = per_step(before, process_cpu(pids), summary["steps"])
+        ratios.append(summary["steps_per_s"] / baseline)
+        emit("lockstep", round=index, load=loadavg, graph_steps_per_s=summary["steps_per_s"],
+             ping_pong_round_trips_per_s=baseline, stalled_ping_pongs_per_s=stalled, ratio=ratios[-1],
+             ratio_to_ping_pong_waitset=None if waitset is None else summary["steps_per_s"] / waitset,
+             graph_latency_us=summary["latency_us"], missed_steps=summary["missed_steps"],
+             cpu_affinity=summary.get("cpu_affinity"), per_step=cost)
     emit("lockstep", summary=True, median_ratio=statistics.median(ratios), min_ratio=min(ratios),
          target="every round >= 0.8, median >= 0.9",
          target_met=min(ratios) >= 0.8 and statistics.median(ratios) >= 0.9)
@@ -231,12 +295,25 @@ def realtime_run(duration_s, bag_dir, record=True):
 
 
 def timer_floor(duration_s):
+    """A bare SCHED_FIFO 1 kHz wait on each CPU at once (one process pinned to each): how late
+    this machine wakes any loop. The loop of plant and controller needs both CPUs within the
+    same millisecond, so ``either_cpu_late_slots`` (1 ms slots in which the wake on at least one
+    CPU came over dt/2 late) is the floor to compare its missed deadlines with."""
     python = ros_runtime.project_paths().venv_python
     loadavg = load()
+    cpus = sorted(os.sched_getaffinity(0))
     with ros_runtime.isolated_domain() as domain_id:
-        out = subprocess.run([python, "-c", TIMER_FLOOR, str(duration_s)], env=ros_runtime.ros_environment(domain_id),
-                             capture_output=True, text=True, check=True, timeout=duration_s + 60)
-    return dict(json.loads(out.stdout), duration_s=duration_s, load=loadavg)
+        start = time.monotonic_ns() + 2_000_000_000   # every process imported and set up by then
+        children = [subprocess.Popen([python, "-c", TIMER_FLOOR, str(duration_s), str(cpu), str(start)],
+                                     env=ros_runtime.ros_environment(domain_id), stdout=subprocess.PIPE, text=True)
+                    for cpu in cpus]
+        results = [json.loads(child.communicate(timeout=duration_s + 60)[0]) for child in children]
+    slots = set()
+    per_cpu = {}
+    for cpu, result in zip(cpus, results):
+        slots.update(result.pop("late_slots"))
+        per_cpu[str(cpu)] = result
+    return {"per_cpu": per_cpu, "either_cpu_late_slots": len(slots), "duration_s": duration_s, "load": loadavg}
 
 
 def realtime_sections(args, bag_dir):
