@@ -61,3 +61,39 @@ def test_configure_realtime_reports_what_the_kernel_granted_or_refused():
     for key in ("sched_fifo", "mlockall", "affinity"):
         assert report[key].startswith(("granted", "refused: E")), report
     assert report["gc"].startswith("frozen")
+
+
+def test_loop_cpus_put_plant_and_controller_on_one_cpu_and_the_recorder_on_the_others():
+    import pytest
+
+    from flutter_sim.errors import InputError
+    from flutter_sim.ros.realtime import loop_cpus
+
+    allowed = {0, 1, 2}
+    assert loop_cpus("auto", "plant", allowed=allowed) == [2] == loop_cpus("auto", "controller", allowed=allowed)
+    assert loop_cpus("auto", "recorder", allowed=allowed) == [0, 1]
+    # Real time: the SCHED_FIFO loop threads stay free to move; one CPU: nothing to share.
+    assert loop_cpus("auto", "plant", realtime=True, allowed=allowed) is None
+    assert loop_cpus("auto", "recorder", realtime=True, allowed=allowed) == [0, 1]
+    assert loop_cpus("auto", "plant", allowed={3}) is None and loop_cpus("auto", "recorder", allowed={3}) is None
+    assert loop_cpus("none", "plant", allowed=allowed) is None and loop_cpus("", "recorder", allowed=allowed) is None
+    assert loop_cpus("1, 0", "plant", allowed=allowed) == [0, 1]
+    with pytest.raises(InputError, match="outside the allowed"):
+        loop_cpus("7", "plant", allowed=allowed)
+    with pytest.raises(InputError, match="cpu_affinity must be"):
+        loop_cpus("fast", "controller", allowed=allowed)
+
+
+def test_pinned_threads_are_unpinned_inside_unpinned_and_pinned_again_after():
+    code = ("import json, os, threading\n"
+            "from flutter_sim.ros.realtime import pin_threads, unpinned\n"
+            "allowed = sorted(os.sched_getaffinity(0))\n"
+            "report = pin_threads([allowed[-1]])\n"
+            "inside = []\n"
+            "with unpinned([allowed[-1]]):\n"
+            "    inside = sorted(os.sched_getaffinity(0))\n"
+            "print(json.dumps([allowed, report, inside, sorted(os.sched_getaffinity(0))]))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    allowed, report, inside, after = json.loads(done.stdout)
+    assert report == f"granted cpus [{allowed[-1]}]"
+    assert inside == allowed and after == [allowed[-1]]
