@@ -259,7 +259,9 @@ def lockstep_rounds(args, bag_dir):
         baseline, stalled = sane_ping_pong_rate(args.steps, args.ping_pong_max_s)
         waitset = (sane_ping_pong_rate(args.steps, args.ping_pong_max_s, waiting="waitset")[0]
                    if index == 0 else None)
-        with GraphSession(scenario, controller={"controller": "lqg"}) as graph:
+        affinity = {} if args.cpu_affinity is None else {"cpu_affinity": args.cpu_affinity}
+        with GraphSession(scenario, plant=affinity, controller=dict(affinity, controller="lqg"),
+                          recorder=affinity) as graph:
             graph.run(warm_up, os.path.join(bag_dir, f"lockstep{index}_warm"))  # every DDS path in use once
             pids = {name: child.pid for name, child in graph.supervisor.children.items()}
             before = process_cpu(pids)
@@ -437,6 +439,8 @@ def main():
     parser.add_argument("--timer-floor-s", type=float, default=20.0, help="bare SCHED_FIFO 1 kHz wait loop [s]")
     parser.add_argument("--run-time-rounds", type=int, default=3, help="cold / up-graph pairs of one 1 s scenario")
     parser.add_argument("--recorder-messages", type=int, default=20000)
+    parser.add_argument("--cpu-affinity", default=None,
+                        help="lockstep: the nodes' cpu_affinity parameter (default: theirs, none)")
     args = parser.parse_args()
     chosen = [name.strip() for name in args.sections.split(",") if name.strip()]
     unknown = [name for name in chosen if name not in SECTIONS]

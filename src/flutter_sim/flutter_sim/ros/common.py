@@ -42,14 +42,14 @@ PLANT_DEFAULTS = {
     "summary_file": "",
     "realtime_priority": 80,
     "realtime_cpus": [-1],   # -1: leave the CPU affinity alone (a ROS integer array cannot be empty)
-    "cpu_affinity": "auto",  # realtime.loop_cpus: plant and controller on one CPU, the recorder on the others
+    "cpu_affinity": "none",  # realtime.loop_cpus ("auto": plant and controller on one CPU, the recorder on the others)
 }
 #: The controller node's own parameters and their defaults (besides the scenario fields).
 CONTROLLER_DEFAULTS = {"controller": "lqg", "controller_options_json": "{}", "mode": LOCKSTEP,
-                       "command_readers": 1, "realtime_priority": 70, "cpu_affinity": "auto"}
+                       "command_readers": 1, "realtime_priority": 70, "cpu_affinity": "none"}
 #: The recorder node's parameters with defaults of their own (``chunk_bytes`` None: the writer's).
 RECORDER_DEFAULTS = {"chunk_bytes": None, "flush_period_s": 1.0, "take_period_s": 0.005, "end_grace_s": 2.0,
-                     "live_port": 0, "cpu_affinity": "auto"}
+                     "live_port": 0, "cpu_affinity": "none"}
 
 
 #: Exit status of a controller node whose controller failed (raised, answered None or a

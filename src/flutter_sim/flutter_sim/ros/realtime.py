@@ -86,16 +86,18 @@ LOOP_ROLES = ("plant", "controller")
 def loop_cpus(spec, role, realtime=False, allowed=None):
     """The CPUs a project node pins itself to, from its ``cpu_affinity`` parameter.
 
+    ``"none"`` or ``""`` (the nodes' default): None, the affinity is left alone.
     ``"auto"``: the loop's two nodes (plant and controller, :data:`LOOP_ROLES`) share the last
     CPU the process may use and every other role (the recorder) gets the others, so the loop's
-    wake-ups stay on one CPU and the recorder never preempts them. On this 2-vCPU VM a message
-    that wakes a process on the other vCPU costs about as much as the rest of the round trip:
-    the bench's ping-pong (``waitset``) did 1,330-1,550 round trips/s with both ends on one CPU
-    and 690-780/s on two (unpinned 1,190-1,490/s; load 5). With one CPU: None. In real-time
+    wake-ups stay on one CPU. That pays only on a loaded machine: on this 2-vCPU VM at load 5 the
+    bench's ping-pong (``waitset``) did 1,330-1,550 round trips/s with both ends on one CPU,
+    690-780/s on two, 1,190-1,490/s unpinned, and the lock-step graph 743-1,023 steps/s pinned
+    against 387-589 before; on the quiet machine (the lead's CFD paused) pinned 1,569-1,696
+    steps/s, unpinned 1,876-2,208 (plant and controller then wait for each other's CPU: run-queue
+    wait 330-600 us per step each). With one CPU: None. In real-time
     mode (`realtime`) the loop's nodes stay unpinned: their SCHED_FIFO threads then move to
     whichever CPU is free (15 s at 1 kHz, load 4-5: pinned to one CPU 320 and 531 missed
-    deadlines, mostly ``controller``; unpinned 140 and 159).
-    ``"none"`` or ``""``: None (leave the affinity alone). Else comma-separated CPU numbers.
+    deadlines, mostly ``controller``; unpinned 140 and 159). Else comma-separated CPU numbers.
 
     Raises
     ------

@@ -120,7 +120,7 @@ class RecorderNode(Node):
         self.create_timer(flush_period_s, lambda: self.bag is not None and self._guarded(self.bag.flush))
         if self.ready_file:
             self.ready_timer = self.create_timer(0.002, self._check_ready)
-        # Off the loop's CPU (flutter_sim.ros.realtime.loop_cpus: "auto" puts it on the others).
+        # cpu_affinity "auto" (flutter_sim.ros.realtime.loop_cpus) puts it off the loop's CPU.
         from flutter_sim.ros.realtime import loop_cpus, pin_threads
 
         pin_threads(loop_cpus(self.declare_parameter("cpu_affinity", RECORDER_DEFAULTS["cpu_affinity"]).value,
