@@ -40,7 +40,7 @@ from flutter_sim.ros.common import (
     CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
     end_process, lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
-from flutter_sim.ros.cdr import measurement_fields
+from flutter_sim.ros.cdr import measurement_fields, pack_flap_command
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
 from flutter_sim.ros.realtime import loop_cpus, pin_threads, unpinned
 
@@ -61,7 +61,6 @@ class ControllerNode(Node):
         self.sim_time_stamps = mode == LOCKSTEP
         self.realtime_priority = int(options["realtime_priority"]) if mode == REALTIME else 0
         command_class = topics.FLAP_COMMAND.message_class()
-        self.command = command_class()
         self.load_controller(scenario, options)
         self.command_readers = int(options["command_readers"])
         self.command_pub = self.create_publisher(command_class, topics.FLAP_COMMAND.name,
@@ -78,7 +77,7 @@ class ControllerNode(Node):
         self.controller = make_controller(controller_spec(options), scenario)
         self.controller.reset()
         self.seen_measurement = False
-        self.command.controller = self.controller.name
+        self.controller_name = str(self.controller.name).encode()
 
     def on_load_world(self, request, response):
         """A new run (JSON of scenario fields, ``controller``, ``controller_options_json``):
@@ -184,15 +183,11 @@ class ControllerNode(Node):
         self.seen_measurement = True
         # A fresh array, as the offline simulation hands over: a controller may keep it.
         y = np.array(values)
-        command = self.command
-        command.step = step
-        command.flap_angle = self.answer(step, y)
-        stamp = command.header.stamp
-        if self.sim_time_stamps:
-            stamp.sec, stamp.nanosec = stamp_sec, stamp_nanosec
-        else:
-            stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        self.command_pub.publish(command)
+        flap_angle = self.answer(step, y)
+        if not self.sim_time_stamps:
+            stamp_sec, stamp_nanosec = divmod(time.time_ns(), 1_000_000_000)
+        # CDR bytes (cdr.pack_flap_command: about 4 us, a message object 12-13 us).
+        self.command_pub.publish(pack_flap_command(step, flap_angle, stamp_sec, stamp_nanosec, self.controller_name))
 
 
 def main():

@@ -6,6 +6,8 @@ rclpy's ``take_message`` into a message object: 29 us). On the lock-step loop th
 critical path of every step, twice (the plant reads the command, the controller the
 measurement), so the loop nodes read the few fields they need with ``struct`` instead (1-2 us).
 
+The publishing side packs them the same way (:func:`pack_measurement`, :func:`pack_flap_command`).
+
 The layout is the ROS 2 default, XCDR1 (plain CDR) with a 4-byte encapsulation header;
 alignment counts from the end of that header. Only little-endian CDR (``00 01``, what Fast
 DDS writes on x86 and ARM) is read here; any other encapsulation, or bytes that do not fit the
@@ -23,6 +25,26 @@ _CDR_LE = b"\x00\x01"
 _HEADER = struct.Struct("<iII")          # stamp.sec, stamp.nanosec, frame_id length
 _COMMAND_BODY = struct.Struct("<Qd")     # step, flap_angle
 _MEASUREMENT_BODY = struct.Struct("<Qddd")  # step, plunge, pitch, flap
+
+
+#: Encapsulation, stamp.sec, stamp.nanosec, frame_id "" (length 1, NUL, 3 padding bytes).
+_EMPTY_HEADER = struct.Struct("<4siII4s")
+_MEASUREMENT = struct.Struct("<4siII4sQddd")
+_COMMAND_HEAD = struct.Struct("<4siII4sQdI")
+
+
+def pack_measurement(step, plunge, pitch, flap, stamp_sec, stamp_nanosec):
+    """CDR bytes of a ``flutter_msgs/AeroelasticMeasurement`` with an empty frame_id (what the
+    plant publishes; ``Publisher.publish(bytes)`` sends them as they are: about 4 us against
+    13-18 us for a message object, whose conversion rclpy does in Python's thread)."""
+    return _MEASUREMENT.pack(_CDR_LE + b"\x00\x00", stamp_sec, stamp_nanosec, 1, bytes(4), step, plunge, pitch, flap)
+
+
+def pack_flap_command(step, flap_angle, stamp_sec, stamp_nanosec, controller):
+    """CDR bytes of a ``flutter_msgs/FlapCommand`` with an empty frame_id; `controller` is the
+    name as bytes (UTF-8, no NUL)."""
+    return (_COMMAND_HEAD.pack(_CDR_LE + b"\x00\x00", stamp_sec, stamp_nanosec, 1, bytes(4), step, flap_angle,
+                               len(controller) + 1) + controller + b"\x00")
 
 
 def _body_offset(data):

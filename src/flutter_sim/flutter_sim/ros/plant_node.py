@@ -50,7 +50,7 @@ from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros import commands as verdicts
-from flutter_sim.ros.cdr import flap_command_fields
+from flutter_sim.ros.cdr import flap_command_fields, pack_measurement
 from flutter_sim.ros.common import (
     CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, end_process,
     lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
@@ -254,17 +254,18 @@ class PlantNode(Node):
             self.publish_event(topics.EVENT_PERTURBATION, k, f"pitch_rate_deg_s={self.scenario.pitch_rate_deg_s!r}")
         # The measurement first: it is on the loop's critical path; the truth and /clock are not
         # (published while the controller computes its answer).
-        measurement = self.measurement
-        stamp = measurement.header.stamp
+        # The measurement message keeps the step's stamp (the state's); its CDR bytes go out
+        # (cdr.pack_measurement: about 4 us, a message object 13-18 us of this thread's time).
+        stamp = self.measurement.header.stamp
         if self.mode == LOCKSTEP:
             self.stamp(stamp, k)
         else:  # flutter_msgs: real-time samples carry the wall-clock time
             stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        measurement.step = k
-        measurement.plunge, measurement.pitch, measurement.flap = self.plant.measure().tolist()
+        plunge, pitch, flap = self.plant.measure().tolist()
+        data = pack_measurement(k, plunge, pitch, flap, stamp.sec, stamp.nanosec)
         self.commands.begin_step(k)
         self.sent.mark(k)
-        self.measurement_pub.publish(measurement)
+        self.measurement_pub.publish(data)
         self.step_deadline_ns = time.monotonic_ns() + self.step_timeout_ns
         self.state_pending = True
         if self.mode == LOCKSTEP:  # while the controller computes; in real time once answered
