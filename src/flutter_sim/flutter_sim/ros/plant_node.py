@@ -46,15 +46,19 @@ import os
 import time
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros import commands as verdicts
+from flutter_sim.ros.cdr import flap_command_fields, pack_measurement
 from flutter_sim.ros.common import (
     CONTROLLER_LOST_STATUS, LOCKSTEP, PLANT_DEFAULTS, REALTIME, ShutdownRequested, check_mode, end_process,
     lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait, endpoint_gid
-from flutter_sim.ros.realtime import GcWatch, LatencyHistogram, StepClock, configure_realtime
+from flutter_sim.ros.realtime import (
+    GcWatch, LatencyHistogram, StepClock, configure_realtime, loop_cpus, pin_threads, unpinned,
+)
 
 #: Parameters a LoadWorld request may set besides the scenario fields.
 LOADABLE_PARAMETERS = ("step_timeout_s", "summary_file")
@@ -67,6 +71,11 @@ QUIT_FLUSH_NS = 100_000_000
 LINGER_FOR_RECORDER_S = 10.0
 #: How long the playing loop runs before the executor gets a turn (services, timers) [ns].
 EXECUTOR_TURN_NS = 20_000_000
+#: Real time: the executor's turn is taken after a step's answer if this much time remains
+#: before the deadline [ns] (a turn of the plant's executor took about 200 us, load 5)...
+TURN_SLACK_NS = 400_000
+#: ... or after the step once it is this late [ns] (no answers: a controller gone).
+TURN_OVERDUE_NS = 50_000_000
 #: Longest single wait of the lock-step loop [ns] (then it checks that a controller exists).
 LOCKSTEP_POLL_NS = 10_000_000
 #: Miss causes of real-time steps (see ``PlantNode.classify_miss``).
@@ -103,8 +112,9 @@ class PlantNode(Node):
         self.clock_pub = (self.create_publisher(topics.CLOCK.message_class(), topics.CLOCK.name,
                                                 qos[topics.CLOCK.name]) if self.mode == LOCKSTEP else None)
         # Taken by the stepping loop itself (SubscriptionWait), never by the executor.
+        self.command_class = topics.FLAP_COMMAND.message_class()
         self.command_sub = self.create_subscription(
-            topics.FLAP_COMMAND.message_class(), topics.FLAP_COMMAND.name, lambda msg: None,
+            self.command_class, topics.FLAP_COMMAND.name, lambda msg: None,
             qos[topics.FLAP_COMMAND.name], callback_group=NeverExecuted())
         self.create_simulation_services()
 
@@ -121,10 +131,14 @@ class PlantNode(Node):
         self.overruns = 0
         self.gc_watch = GcWatch()
         self.realtime_setup = None
+        # Pinned once its threads (the middleware's too) exist; threads started later inherit it.
+        self.cpus = loop_cpus(options["cpu_affinity"], "plant", realtime=self.mode == REALTIME)
+        self.affinity = pin_threads(self.cpus)
 
         self.sim_state = None           # set from the SimulationState constants below
         self.k = 0                      # step whose measurement is out, awaiting its command
         self.run_started = False        # the current run's start event and measurement 0 are out
+        self.state_pending = False      # real time: step k's state goes out once it is answered
         self.ended = False
         self.loop_wall_ns = 0           # time spent stepping (playing or stepping by service)
         self._loop_time_from_ns = None
@@ -199,7 +213,7 @@ class PlantNode(Node):
         if self.mode == REALTIME:
             cpus = [cpu for cpu in self.get_parameter("realtime_cpus").value if cpu >= 0]
             self.realtime_setup = configure_realtime(self.get_parameter("realtime_priority").value,
-                                                     cpus or None)
+                                                     cpus or self.cpus)
             refused = {key: value for key, value in self.realtime_setup.items() if value.startswith("refused")}
             if refused:  # said once, here; the summary repeats it
                 self.get_logger().warning(f"real-time set-up refused by the kernel: {refused}")
@@ -238,30 +252,40 @@ class PlantNode(Node):
         k = self.k
         if k == self.plant.perturbation_step and self.scenario.pitch_rate_deg_s != 0.0:
             self.publish_event(topics.EVENT_PERTURBATION, k, f"pitch_rate_deg_s={self.scenario.pitch_rate_deg_s!r}")
-        if self.clock_pub is not None:
-            self.stamp(self.clock.clock, k)
-            self.clock_pub.publish(self.clock)
-        # The measurement first: it is on the loop's critical path, the truth is not.
-        measurement = self.measurement
-        stamp = measurement.header.stamp
+        # The measurement first: it is on the loop's critical path; the truth and /clock are not
+        # (published while the controller computes its answer).
+        # The measurement message keeps the step's stamp (the state's); its CDR bytes go out
+        # (cdr.pack_measurement: about 4 us, a message object 13-18 us of this thread's time).
+        stamp = self.measurement.header.stamp
         if self.mode == LOCKSTEP:
             self.stamp(stamp, k)
         else:  # flutter_msgs: real-time samples carry the wall-clock time
             stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        measurement.step = k
-        measurement.plunge, measurement.pitch, measurement.flap = self.plant.measure().tolist()
+        plunge, pitch, flap = self.plant.measure().tolist()
+        data = pack_measurement(k, plunge, pitch, flap, stamp.sec, stamp.nanosec)
         self.commands.begin_step(k)
         self.sent.mark(k)
-        self.measurement_pub.publish(measurement)
+        self.measurement_pub.publish(data)
         self.step_deadline_ns = time.monotonic_ns() + self.step_timeout_ns
+        self.state_pending = True
+        if self.mode == LOCKSTEP:  # while the controller computes; in real time once answered
+            self.publish_state()
+
+    def publish_state(self):
+        """The truth of step k (same stamp as its measurement), then, in lock-step, ``/clock``."""
+        self.state_pending = False
+        k = self.k
         truth = self.plant.truth()
         state = self.state
-        state.header.stamp = stamp
+        state.header.stamp = self.measurement.header.stamp
         state.step = k
         state.structural_state = truth["structural_state"].tolist()
         state.aero_state = truth["aero_state"].tolist()
         state.cl, state.cm, state.c_beta = truth["cl"], truth["cm"], truth["c_beta"]
         self.state_pub.publish(state)
+        if self.clock_pub is not None:
+            self.stamp(self.clock.clock, k)
+            self.clock_pub.publish(self.clock)
 
     def advance(self):
         """Apply the held command over [k, k+1]; publish step k+1 or end the scenario."""
@@ -278,26 +302,33 @@ class PlantNode(Node):
         else:
             self.end_run()
 
-    def handle_command(self, msg, info):
-        """One received command: latency, verdict, events."""
+    def handle_command(self, data, publisher_gid, received_ns, source_ns):
+        """One received command (its CDR bytes and publisher, :meth:`SubscriptionWait.take_raw`):
+        latency, verdict, events."""
         now_ns = time.monotonic_ns()
-        sent_ns = self.sent.sent_ns(msg.step)
-        if sent_ns is not None and msg.step <= self.k:
+        fields = flap_command_fields(data)
+        if fields is None:  # not the plain little-endian layout: rclpy reads it
+            msg = deserialize_message(data, self.command_class)
+            fields = msg.step, msg.flap_angle, msg.header.stamp.sec, msg.header.stamp.nanosec
+        step, flap_angle, stamp_sec, stamp_nanosec = fields
+        sent_ns = self.sent.sent_ns(step)
+        if sent_ns is not None and step <= self.k:
             self.latency.record(now_ns - sent_ns)
-        verdict = self.commands.offer(msg.step, msg.flap_angle, info["publisher_gid"])
+        verdict = self.commands.offer(step, flap_angle, publisher_gid)
         if verdict == verdicts.REJECTED_INTRUDER:
             self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
-                               f"step={msg.step} flap_angle={msg.flap_angle!r} reason=not_the_pinned_controller "
-                               f"publisher_gid={info['publisher_gid'].hex()} "
-                               f"publisher={self.publisher_name(info['publisher_gid'])}")
+                               f"step={step} flap_angle={flap_angle!r} reason=not_the_pinned_controller "
+                               f"publisher_gid={publisher_gid.hex()} "
+                               f"publisher={self.publisher_name(publisher_gid)}")
         elif verdict in verdicts.REJECTIONS:
             reason = "not finite" if verdict == verdicts.REJECTED_NOT_FINITE else \
-                f"answers step {msg.step} not yet measured (at {self.k})"
+                f"answers step {step} not yet measured (at {self.k})"
             self.publish_event(topics.EVENT_COMMAND_REJECTED, self.k,
-                               f"step={msg.step} flap_angle={msg.flap_angle!r} reason={reason.replace(' ', '_')}")
-        elif verdict == verdicts.LATE and msg.step in self._unexplained_misses and sent_ns is not None:
-            del self._unexplained_misses[msg.step]
-            self.miss_causes[self.late_command_cause(msg, info)] += 1
+                               f"step={step} flap_angle={flap_angle!r} reason={reason.replace(' ', '_')}")
+        elif verdict == verdicts.LATE and step in self._unexplained_misses and sent_ns is not None:
+            del self._unexplained_misses[step]
+            self.miss_causes[self.late_command_cause(step, stamp_sec * 1_000_000_000 + stamp_nanosec,
+                                                     received_ns)] += 1
 
     def command_publishers(self):
         """``{gid: "namespace/node"}`` of the publishers of the command topic now."""
@@ -321,13 +352,11 @@ class PlantNode(Node):
         self.commands.pin(publishers if publishers else None)
         return publishers
 
-    def late_command_cause(self, msg, info):
+    def late_command_cause(self, step, command_stamp_ns, received_ns):
         """Where a real-time command that came too late lost its time: in the controller
         (measurement out to command out, both wall-clock stamps) or on the way back (DDS)."""
-        measured_to_sent_ns = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                               - self._stamp_of_step(msg.step))
-        sent_to_received_ns = info["received_timestamp"] - (msg.header.stamp.sec * 1_000_000_000
-                                                            + msg.header.stamp.nanosec)
+        measured_to_sent_ns = command_stamp_ns - self._stamp_of_step(step)
+        sent_to_received_ns = received_ns - command_stamp_ns
         return "controller" if measured_to_sent_ns >= sent_to_received_ns else "dds"
 
     def _stamp_of_step(self, step):
@@ -360,7 +389,7 @@ class PlantNode(Node):
     def run_lockstep(self, last_step, until_ns):
         commands, wait = self.commands, self.commands_wait
         while self.k < last_step and not self.ended:
-            taken = wait.take()
+            taken = wait.take_raw()
             if taken is not None:
                 self.handle_command(*taken)
                 if commands.answered:
@@ -382,6 +411,12 @@ class PlantNode(Node):
                     self.advance()
 
     def run_realtime(self, last_step, until_ns):
+        """Real-time steps. Step k's measurement is out when its loop starts; the loop takes
+        commands until the deadline t0 + (k + 1) dt. Between the measurement and the answer the
+        plant does nothing else: the state of step k goes out once the answer is in (or at the
+        deadline), and the executor's turn (about 200 us of Python) is taken after the answer
+        too, when at least :data:`TURN_SLACK_NS` remain before the deadline (else after the step,
+        at the latest :data:`TURN_OVERDUE_NS` after it was due)."""
         commands, wait, dt_ns = self.commands, self.commands_wait, self.dt_ns
         self._wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
         while self.k < last_step and not self.ended:
@@ -389,14 +424,21 @@ class PlantNode(Node):
             self.gc_watch.clear()
             # Deadline-aware wait: take commands as they come, never wait past the deadline.
             while True:
-                taken = wait.take()
+                taken = wait.take_raw()
                 if taken is not None:
                     self.handle_command(*taken)
+                    if commands.answered:
+                        if self.state_pending:
+                            self.publish_state()
+                        if time.monotonic_ns() > until_ns and deadline_ns - time.monotonic_ns() > TURN_SLACK_NS:
+                            return  # the executor's turn now; the next call goes on with this step
                     continue
                 now_ns = time.monotonic_ns()
                 if now_ns >= deadline_ns:
                     break
                 wait.wait(deadline_ns - now_ns)
+            if self.state_pending:
+                self.publish_state()
             lateness_ns = now_ns - deadline_ns
             self.wake_lateness.record(lateness_ns)
             if lateness_ns > dt_ns:
@@ -406,7 +448,7 @@ class PlantNode(Node):
                                    f"step={self.k} held_flap_angle={commands.command!r}")
                 self.classify_miss(lateness_ns)
             self.advance()
-            if time.monotonic_ns() > until_ns:
+            if time.monotonic_ns() > until_ns + TURN_OVERDUE_NS:
                 return
 
     def classify_miss(self, lateness_ns):
@@ -474,6 +516,7 @@ class PlantNode(Node):
             "miss_causes": miss_causes if self.mode == REALTIME else None,
             "gc_collections": self.gc_watch.collections,
             "realtime_setup": self.realtime_setup,
+            "cpu_affinity": self.affinity,
             # Resident memory from step 1000 to the last step: flat if nothing grows with the steps.
             "rss_growth_bytes": None if self.rss_after_start is None else self.rss_at_end - self.rss_after_start,
             "timeline_unix_s": dict(self.timeline),
@@ -554,6 +597,7 @@ class PlantNode(Node):
         self._loop_time_from_ns = None
         self.k = 0
         self.run_started = False
+        self.state_pending = False
         self.ended = False
         if announce:
             self.publish_event(topics.EVENT_RESET, 0, "step=0")
@@ -655,7 +699,8 @@ class PlantNode(Node):
             return self._result(response, self.Result.INCORRECT_STATE, "load_world needs the plant stopped or paused")
         try:
             scenario, own = split_scenario_parameters(mapping, LOADABLE_PARAMETERS, "flutter_plant")
-            self.load_scenario(scenario, own)
+            with unpinned(self.cpus):  # built on any CPU, in parallel with the controller's design
+                self.load_scenario(scenario, own)
         except InputError as exc:
             return self._result(response, response.RESOURCE_PARSE_ERROR, str(exc))
         self.reset_run(announce=False)
