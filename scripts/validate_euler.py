@@ -54,7 +54,8 @@ def richardson(values, ratio=2.0):
 STEADY_CASES = ((0.5, 1.25), (0.8, 0.0))
 # converged when C_l, C_d, C_m change by less than this over 500 iterations
 COEFFICIENT_TOLERANCE = (2e-5, 2e-6, 2e-6)
-STEADY_HEADER = ["mach", "alpha_deg", "grid", "cells", "cl", "cd", "cm_c4", "residual_drop", "iterations", "cpu_s"]
+STEADY_HEADER = ["mach", "alpha_deg", "grid", "cells", "cl", "cd", "cm_c4", "residual_drop", "iterations", "cpu_s",
+                 "iteration"]
 
 
 def section_steady(args):
@@ -72,8 +73,10 @@ def section_steady(args):
             flow, history = steady_flow(grid, mach, alpha, max_iterations=STEADY_ITERATIONS[grid], residual_drop=1e-10,
                                         coefficient_tolerance=COEFFICIENT_TOLERANCE, start_from=coarse)
             coefficients = flow.steady_coefficients()
+            levels = flow.scheme.multigrid_levels
             row = [mach, alpha, grid, flow.grid.cells, coefficients["cl"], coefficients["cd"], coefficients["cm"],
-                   history[-1] / history[0], len(history), time.process_time() - start]
+                   history[-1] / history[0], len(history), time.process_time() - start,
+                   f"multigrid, {levels} levels" if levels > 1 else "single grid"]
             print(row, flush=True)
             tag = f"{grid}_M{mach:g}_a{alpha:g}"
             _write_csv(f"steady_{tag}.csv", STEADY_HEADER, [row])
@@ -91,22 +94,25 @@ def steady_fragment():
             if os.path.exists(path):
                 with open(path) as handle:
                     values = list(csv.reader(handle))[1]
+                # rows written before multigrid carry no iteration column: they are single-grid runs
                 rows.append([float(values[0]), float(values[1]), values[2], int(values[3])]
-                            + [float(v) for v in values[4:8]] + [int(values[8]), float(values[9])])
+                            + [float(v) for v in values[4:8]] + [int(values[8]), float(values[9])]
+                            + [values[10] if len(values) > 10 else "single grid"])
     _write_csv("steady.csv", STEADY_HEADER, rows)
     lines = ["## Steady NACA 0012 against Vassberg & Jameson (2010)", "",
              "Command per row: `scripts/flutter cfd steady --mach M --alpha A --grid G --max-iterations N "
-             "--json` with N = 20000 / 12000 / 3000 on G1 / G2 / G3 (all rows: `make validate VALIDATE=steady`); "
+             "--json` with N = 20000 / 12000 / 3000 on G1 / G2 / G3 (all rows: `make validate VALIDATE=steady`, "
+             "one Mach number: `VALIDATE=\"steady --mach 0.5\"`); "
              "a run stops when C_l, C_d and C_m change by less than 2e-5, 2e-6, 2e-6 over 500 iterations "
              "(the CLI default) or at N iterations. G3 starts from the converged G2 solution (the script does "
              "that; the CLI would start G3 from a fresh grid sequence). Geometry: the NACA 0012 formula extended to its "
              "sharp trailing edge at x = 1.0089304115; coefficients on the formula's unit chord, C_m "
              "about x = 0.25. CPU seconds on one core of this shared machine.", "",
-             "| Mach | alpha | grid | cells | C_l | C_d | C_m(c/4) | residual drop | iterations | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| Mach | alpha | grid | cells | iteration | C_l | C_d | C_m(c/4) | residual drop | iterations | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         capped = " (cap: coefficients not yet within tolerance)" if r[8] >= STEADY_ITERATIONS[r[2]] else ""
-        lines.append(f"| {r[0]:g} | {r[1]:g} | {r[2]} | {r[3]} | {r[4]:.6f} | {r[5]:.6f} | {r[6]:.6f} | "
+        lines.append(f"| {r[0]:g} | {r[1]:g} | {r[2]} | {r[3]} | {r[10]} | {r[4]:.6f} | {r[5]:.6f} | {r[6]:.6f} | "
                      f"{r[7]:.1e} | {r[8]}{capped} | {r[9]:.0f} |")
     lines.append("")
     for mach, alpha, column, reference, name, tolerance in ((0.5, 1.25, 4, VJ_CL_M05, "C_l", 1.0),
