@@ -54,7 +54,8 @@ def richardson(values, ratio=2.0):
 STEADY_CASES = ((0.5, 1.25), (0.8, 0.0))
 # converged when C_l, C_d, C_m change by less than this over 500 iterations
 COEFFICIENT_TOLERANCE = (2e-5, 2e-6, 2e-6)
-STEADY_HEADER = ["mach", "alpha_deg", "grid", "cells", "cl", "cd", "cm_c4", "residual_drop", "iterations", "cpu_s"]
+STEADY_HEADER = ["mach", "alpha_deg", "grid", "cells", "cl", "cd", "cm_c4", "residual_drop", "iterations", "cpu_s",
+                 "iteration"]
 
 
 def section_steady(args):
@@ -72,8 +73,10 @@ def section_steady(args):
             flow, history = steady_flow(grid, mach, alpha, max_iterations=STEADY_ITERATIONS[grid], residual_drop=1e-10,
                                         coefficient_tolerance=COEFFICIENT_TOLERANCE, start_from=coarse)
             coefficients = flow.steady_coefficients()
+            levels = flow.scheme.multigrid_levels
             row = [mach, alpha, grid, flow.grid.cells, coefficients["cl"], coefficients["cd"], coefficients["cm"],
-                   history[-1] / history[0], len(history), time.process_time() - start]
+                   history[-1] / history[0], len(history), time.process_time() - start,
+                   f"multigrid, {levels} levels" if levels > 1 else "single grid"]
             print(row, flush=True)
             tag = f"{grid}_M{mach:g}_a{alpha:g}"
             _write_csv(f"steady_{tag}.csv", STEADY_HEADER, [row])
@@ -91,22 +94,25 @@ def steady_fragment():
             if os.path.exists(path):
                 with open(path) as handle:
                     values = list(csv.reader(handle))[1]
+                # rows written before multigrid carry no iteration column: they are single-grid runs
                 rows.append([float(values[0]), float(values[1]), values[2], int(values[3])]
-                            + [float(v) for v in values[4:8]] + [int(values[8]), float(values[9])])
+                            + [float(v) for v in values[4:8]] + [int(values[8]), float(values[9])]
+                            + [values[10] if len(values) > 10 else "single grid"])
     _write_csv("steady.csv", STEADY_HEADER, rows)
     lines = ["## Steady NACA 0012 against Vassberg & Jameson (2010)", "",
              "Command per row: `scripts/flutter cfd steady --mach M --alpha A --grid G --max-iterations N "
-             "--json` with N = 20000 / 12000 / 3000 on G1 / G2 / G3 (all rows: `make validate VALIDATE=steady`); "
+             "--json` with N = 20000 / 12000 / 3000 on G1 / G2 / G3 (all rows: `make validate VALIDATE=steady`, "
+             "one Mach number: `VALIDATE=\"steady --mach 0.5\"`); "
              "a run stops when C_l, C_d and C_m change by less than 2e-5, 2e-6, 2e-6 over 500 iterations "
              "(the CLI default) or at N iterations. G3 starts from the converged G2 solution (the script does "
              "that; the CLI would start G3 from a fresh grid sequence). Geometry: the NACA 0012 formula extended to its "
              "sharp trailing edge at x = 1.0089304115; coefficients on the formula's unit chord, C_m "
              "about x = 0.25. CPU seconds on one core of this shared machine.", "",
-             "| Mach | alpha | grid | cells | C_l | C_d | C_m(c/4) | residual drop | iterations | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| Mach | alpha | grid | cells | iteration | C_l | C_d | C_m(c/4) | residual drop | iterations | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         capped = " (cap: coefficients not yet within tolerance)" if r[8] >= STEADY_ITERATIONS[r[2]] else ""
-        lines.append(f"| {r[0]:g} | {r[1]:g} | {r[2]} | {r[3]} | {r[4]:.6f} | {r[5]:.6f} | {r[6]:.6f} | "
+        lines.append(f"| {r[0]:g} | {r[1]:g} | {r[2]} | {r[3]} | {r[10]} | {r[4]:.6f} | {r[5]:.6f} | {r[6]:.6f} | "
                      f"{r[7]:.1e} | {r[8]}{capped} | {r[9]:.0f} |")
     lines.append("")
     for mach, alpha, column, reference, name, tolerance in ((0.5, 1.25, 4, VJ_CL_M05, "C_l", 1.0),
@@ -359,42 +365,50 @@ def section_rom(args):
         f"(C_l / C_m / C_beta); {cpu:.0f} s CPU for the training and the held-out runs."]))
 
 
-LOW_MACH_CASES = (0.3, 0.35, 0.4, 0.5)
+LOW_MACH_CASES = (0.3, 0.35, 0.4, 0.5, 0.8)
 LOW_MACH_ITERATIONS = 1500
+LOW_MACH_SCHEMES = (("single grid", "both directions", {"multigrid_levels": 1}),
+                    ("single grid", "around the airfoil only", {"multigrid_levels": 1, "normal_smoothing": 0.0}),
+                    ("multigrid (default)", "both directions", {}),
+                    ("multigrid", "around the airfoil only", {"normal_smoothing": 0.0}))
 
 
 def section_low_mach(args):
-    """Steady convergence from free stream at low Mach (alpha 0, G0 unless --grid): the residual
-    smoothing across the grid lines on (the scheme from Mach 0.5 up) and off (below 0.5)."""
+    """Steady convergence from free stream (alpha 0, G0 unless --grid), single grid against the
+    multigrid default, with and without the residual smoothing across the grid lines."""
     from flutter_sim.aero.euler.grid import make_grid
     from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings
     grid = make_grid(args.grid)
     rows = []
     for mach in LOW_MACH_CASES:
-        for label, scheme in (("both directions", SchemeSettings()),
-                              ("around the airfoil only", SchemeSettings(normal_smoothing=0.0))):
-            flow = EulerFlow(grid, mach, 0.0, scheme)
+        for iteration_label, smoothing_label, options in LOW_MACH_SCHEMES:
+            flow = EulerFlow(grid, mach, 0.0, SchemeSettings(**options))
             start = time.process_time()
             try:
-                history = flow.solve_steady(max_iterations=LOW_MACH_ITERATIONS, residual_drop=1e-14)
+                history = flow.solve_steady(max_iterations=LOW_MACH_ITERATIONS, residual_drop=1e-8)
                 relative = history / history[0]
-                row = [args.grid, mach, label, relative[:500].min(), relative[-1], len(history)]
+                row = [args.grid, mach, iteration_label, smoothing_label, relative[:500].min(), relative[-1], len(history)]
             except Exception as exc:   # a non-finite residual: the divergence being documented
-                row = [args.grid, mach, label, float("nan"), float("inf"), str(exc).split("iteration ")[-1]]
+                row = [args.grid, mach, iteration_label, smoothing_label, float("nan"), float("inf"),
+                       "diverged at " + str(exc).split("iteration ")[-1]]
             rows.append(row + [time.process_time() - start])
             print(rows[-1], flush=True)
-    _write_csv("low_mach.csv", ["grid", "mach", "smoothing", "min_drop_first_500", "drop_at_end", "iterations",
-                                "cpu_s"], rows)
-    lines = ["## Low-Mach steady convergence: residual smoothing across the grid lines", "",
-             f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, "
-             f"{LOW_MACH_ITERATIONS} iterations, default CFL 4 and smoothing 0.4; relative RMS density residual. "
-             "Smoothing across the grid lines (wall to far field) lets an acoustic mode grow below Mach 0.5; "
-             "`SchemeSettings.for_mach` leaves it out below Mach 0.5 (`NORMAL_SMOOTHING_MIN_MACH`; at 0.4 the G1 base flow of a ROM did not converge with it), where the "
-             "growth is fast or marginal, and keeps the scheme (and every cached result) unchanged from 0.5 up.", "",
-             "| grid | Mach | smoothing | lowest residual, first 500 it. | residual at the end | iterations | CPU [s] |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]:.1e} | {r[4]:.1e} | {r[5]} | {r[6]:.0f} |" for r in rows]
-    _fragment("15_low_mach", "\n".join(lines))
+    name = f"low_mach_{args.grid}.csv"
+    _write_csv(name, ["grid", "mach", "iteration", "smoothing", "min_drop_first_500", "drop_at_end", "iterations",
+                      "cpu_s"], rows)
+    lines = [f"## Steady convergence, single grid and multigrid, low to transonic Mach ({args.grid})", "",
+             f"Command: `make validate VALIDATE=\"low_mach --grid {args.grid}\"`. Alpha 0, from free stream, at most "
+             f"{LOW_MACH_ITERATIONS} iterations (multigrid: cycles) or a residual drop of 1e-8; default CFL 4 and "
+             "smoothing 0.4; relative RMS density residual. On the single grid the smoothing across the grid lines "
+             "(wall to far field) lets an acoustic mode grow below Mach 0.5, so single-grid runs below 0.5 used to "
+             "leave it out. Multigrid (`SchemeSettings()`, 4 levels, `multigrid.py`) with the smoothing in both "
+             "directions damps that mode: the default is one scheme for all Mach numbers. Without the normal "
+             "smoothing multigrid is not robust (it diverges at Mach 0.3 on G0, and on G1 where the table "
+             "says so).", "",
+             "| grid | Mach | iteration | smoothing | lowest residual, first 500 | residual at the end | iterations | CPU [s] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]} | {r[4]:.1e} | {r[5]:.1e} | {r[6]} | {r[7]:.0f} |" for r in rows]
+    _fragment(f"15_low_mach_{args.grid}", "\n".join(lines))
 
 
 def section_tables(args):

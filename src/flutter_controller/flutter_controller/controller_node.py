@@ -33,13 +33,16 @@ import sys
 import time
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
     CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
     end_process, lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
+from flutter_sim.ros.cdr import measurement_fields, pack_flap_command
 from flutter_sim.ros.rclpy_adapter import NeverExecuted, SubscriptionWait
+from flutter_sim.ros.realtime import loop_cpus, pin_threads, unpinned
 
 #: Longest single wait for a measurement, and the longest the executor waits for a turn [ns].
 EXECUTOR_TURN_NS = 20_000_000
@@ -58,12 +61,14 @@ class ControllerNode(Node):
         self.sim_time_stamps = mode == LOCKSTEP
         self.realtime_priority = int(options["realtime_priority"]) if mode == REALTIME else 0
         command_class = topics.FLAP_COMMAND.message_class()
-        self.command = command_class()
         self.load_controller(scenario, options)
         self.command_readers = int(options["command_readers"])
         self.command_pub = self.create_publisher(command_class, topics.FLAP_COMMAND.name,
                                                  topics.FLAP_COMMAND.qos.to_rclpy())
         self.create_service(LoadWorld, topics.CONTROLLER_LOAD_WORLD.name, self.on_load_world)
+        # On the plant's CPU (flutter_sim.ros.realtime.loop_cpus), once the middleware's threads exist.
+        self.cpus = loop_cpus(options["cpu_affinity"], "controller", realtime=mode == REALTIME)
+        pin_threads(self.cpus)
 
     def load_controller(self, scenario, options):
         """The controller of `options` (``controller``, ``controller_options_json``) for `scenario`."""
@@ -72,7 +77,7 @@ class ControllerNode(Node):
         self.controller = make_controller(controller_spec(options), scenario)
         self.controller.reset()
         self.seen_measurement = False
-        self.command.controller = self.controller.name
+        self.controller_name = str(self.controller.name).encode()
 
     def on_load_world(self, request, response):
         """A new run (JSON of scenario fields, ``controller``, ``controller_options_json``):
@@ -87,7 +92,8 @@ class ControllerNode(Node):
         try:
             scenario, own = split_scenario_parameters(
                 mapping, ("controller", "controller_options_json"), "flutter_controller")
-            self.load_controller(scenario, own)
+            with unpinned(self.cpus):  # designed on any CPU, in parallel with the plant's build
+                self.load_controller(scenario, own)
         except InputError as exc:
             response.result.result, response.result.error_message = response.RESOURCE_PARSE_ERROR, str(exc)
             return response
@@ -101,11 +107,14 @@ class ControllerNode(Node):
         # the plant, which waits for this subscription, start no earlier.
         while self.command_pub.get_subscription_count() < self.command_readers:
             executor.spin_once(timeout_sec=0.002)
+        self.measurement_class = topics.MEASUREMENT.message_class()
         subscription = self.create_subscription(
-            topics.MEASUREMENT.message_class(), topics.MEASUREMENT.name, lambda msg: None,
+            self.measurement_class, topics.MEASUREMENT.name, lambda msg: None,
             topics.MEASUREMENT.qos.to_rclpy(), callback_group=NeverExecuted())
         self.get_logger().info(f"controller {self.controller.name} ready")
-        return SubscriptionWait(self, subscription)
+        # Taken as CDR bytes and read with flutter_sim.ros.cdr (rclpy's message conversion
+        # costs 20-30 us per measurement, on the loop's critical path).
+        return SubscriptionWait(self, subscription, with_publisher=True)
 
     def spin(self, executor):
         """Answer every measurement; the executor gets a turn between them at least every
@@ -122,9 +131,9 @@ class ControllerNode(Node):
         with self.subscribe_when_readers_matched(executor) as measurements:
             turn_due_ns = time.monotonic_ns() + EXECUTOR_TURN_NS
             while True:
-                taken = measurements.take()
+                taken = measurements.take_raw()
                 if taken is not None:
-                    self.on_measurement(taken[0], np)
+                    self.on_measurement_bytes(taken[0], np)
                 elif not measurements.wait(EXECUTOR_TURN_NS):
                     turn_due_ns = 0
                 if time.monotonic_ns() >= turn_due_ns:
@@ -155,21 +164,30 @@ class ControllerNode(Node):
         print(f"flutter_controller: error: {message}", file=sys.stderr, flush=True)
         raise ShutdownRequested(CONTROLLER_FAILED_STATUS)
 
+    def on_measurement_bytes(self, data, np):
+        """One measurement as CDR bytes (the fast path; any other layout through rclpy)."""
+        fields = measurement_fields(data)
+        if fields is None:
+            self.on_measurement(deserialize_message(data, self.measurement_class), np)
+        else:
+            step, plunge, pitch, flap, stamp_sec, stamp_nanosec = fields
+            self.answer_measurement(step, (plunge, pitch, flap), stamp_sec, stamp_nanosec, np)
+
     def on_measurement(self, msg, np):
-        if msg.step == 0 and self.seen_measurement:
+        stamp = msg.header.stamp
+        self.answer_measurement(msg.step, (msg.plunge, msg.pitch, msg.flap), stamp.sec, stamp.nanosec, np)
+
+    def answer_measurement(self, step, values, stamp_sec, stamp_nanosec, np):
+        if step == 0 and self.seen_measurement:
             self.controller.reset()
         self.seen_measurement = True
         # A fresh array, as the offline simulation hands over: a controller may keep it.
-        y = np.array((msg.plunge, msg.pitch, msg.flap))
-        command = self.command
-        command.step = msg.step
-        command.flap_angle = self.answer(msg.step, y)
-        stamp = command.header.stamp
-        if self.sim_time_stamps:
-            stamp.sec, stamp.nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
-        else:
-            stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        self.command_pub.publish(command)
+        y = np.array(values)
+        flap_angle = self.answer(step, y)
+        if not self.sim_time_stamps:
+            stamp_sec, stamp_nanosec = divmod(time.time_ns(), 1_000_000_000)
+        # CDR bytes (cdr.pack_flap_command: about 4 us, a message object 12-13 us).
+        self.command_pub.publish(pack_flap_command(step, flap_angle, stamp_sec, stamp_nanosec, self.controller_name))
 
 
 def main():
