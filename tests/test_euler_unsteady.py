@@ -45,9 +45,8 @@ def test_free_stream_preserved_on_moving_and_deforming_grid(order, flap_deg):
 def test_large_flap_deflection_keeps_every_cell_area_positive(grid_name, order):
     """+-30 deg of plain flap and of morph4 (which folded 2 trailing-edge cells of G0 at 23-25
     deg when each node was carried by its wall node's displacement): every cell keeps more
-    than 20 % of its rest area (measured, both grids: plain 0.61 (G0) and 0.23 (G1), the
-    hinge's wall cells; morph4 0.69), and the wall nodes sit exactly where the kinematics
-    put them."""
+    than 20 % of its rest area (measured: plain 0.61 on G0 and 0.23 on G1, the cells at the
+    hinge; morph4 0.69 on both), and the wall nodes sit exactly where the kinematics put them."""
     grid = make_grid(grid_name)
     kin = SectionKinematics(-0.4, 0.6, order)
     rest_area = grid_metrics(grid.x, grid.y)[4]
