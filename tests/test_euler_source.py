@@ -28,6 +28,22 @@ def test_contract_and_settings():
     assert {"scheme", "dual_time", "steady", "version"} <= set(settings)
     json.dumps(settings)
     assert EulerSource(-0.4, 0.6, 2, 0.5, grid="G2").settings() != settings
+    # the ALE mesh motion keys ALE results only
+    assert settings["ale_mesh"] >= 2
+    assert "ale_mesh" not in EulerSource.for_section(-0.4, 0.6, 2, 0.5, grid="G1").settings()
+
+
+def test_a_cached_flow_comes_back_with_the_scheme_it_converged_with():
+    # as_dict() leaves multigrid_levels out when it is 1; the cache must not read that as the default
+    from flutter_sim.aero.euler.solver import SchemeSettings
+    from flutter_sim.aero.euler.source import steady_flow
+    single = SchemeSettings(multigrid_levels=1)
+    computed, _ = steady_flow("G0", 0.5, 0.0, single, max_iterations=40)
+    cached, _ = steady_flow("G0", 0.5, 0.0, single, max_iterations=40)
+    assert computed.scheme == cached.scheme == single
+    np.testing.assert_array_equal(cached.w, computed.w)
+    # the motion runs with the source's own scheme
+    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", scheme=single).base_flow().scheme == single
 
 
 @pytest.mark.parametrize("kwargs, fragment", [

@@ -127,7 +127,7 @@ class Multigrid:
     """
 
     def __init__(self, flow, levels):
-        self.flow = flow
+        self.flow, self.levels = flow, levels
         self.shapes = level_shapes(flow.w.shape[:2], levels)
         self.coarse = [_Level(shape) for shape in self.shapes[1:]]
         self.fine_forcing = np.zeros(flow.w.shape)

@@ -205,7 +205,7 @@ class EulerFlow:
         """One pseudo-time iteration (steady if dt == 0); returns the RMS density residual."""
         s = self.scheme
         if s.multigrid_levels > 1:
-            if self._multigrid is None:
+            if self._multigrid is None or self._multigrid.levels != s.multigrid_levels:
                 from .multigrid import Multigrid
                 self._multigrid = Multigrid(self, s.multigrid_levels)
             return self._multigrid.cycle(w_n, w_nm1, vol_n, vol_nm1, dt)

@@ -16,6 +16,9 @@ from .solver import EulerFlow, SchemeSettings
 from .unsteady import DualTimeSettings, UnsteadyRun
 
 SOLVER_VERSION = 3  # bumped when the output for given settings changes
+# Bumped when the ALE mesh motion changes (keys only motion="ale" results; 2: interior nodes of a
+# morphing flap follow the camber line at their own abscissa)
+ALE_MESH_VERSION = 2
 STEADY_DROP = 1e-8
 STEADY_MAX_ITERATIONS = 12000
 RETRIES = 2
@@ -83,7 +86,8 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
                     flow.w = np.ascontiguousarray(data["w"])
                     flow.circulation = float(data["circulation"])
                     if "scheme_used" in data.files:   # the scheme after a divergence retry
-                        flow.scheme = SchemeSettings(**json.loads(str(data["scheme_used"])))
+                        # as_dict() leaves multigrid_levels out exactly when it is 1
+                        flow.scheme = SchemeSettings(**{"multigrid_levels": 1, **json.loads(str(data["scheme_used"]))})
                     flow.update_far_field()
                     flow.cache_key = key
                     return flow, data["history"].copy()
@@ -207,7 +211,8 @@ class EulerSource:
 
     def settings(self):
         """Everything that determines the output (keys the ROM cache)."""
-        return {"source": self.NAME, "version": SOLVER_VERSION, "a": self.a, "c": self.c,
+        ale = {"ale_mesh": ALE_MESH_VERSION} if self.motion == "ale" else {}
+        return {**ale, "source": self.NAME, "version": SOLVER_VERSION, "a": self.a, "c": self.c,
                 "flap_order": self.flap_order, "mach": self.mach, "grid": self.grid,
                 "motion": self.motion, "ds": self.ds, "steps_per_sample": self.steps_per_sample,
                 "scheme": self.scheme.as_dict(), "dual_time": self.dual_time.as_dict(),
@@ -219,8 +224,11 @@ class EulerSource:
 
     def base_flow(self):
         """The converged steady flow at rest (alpha = 0) the motion starts from (cached, see
-        `steady_flow`); a fresh copy each call, as `simulate` advances it in place."""
+        `steady_flow`); a fresh copy each call, as `simulate` advances it in place. The motion
+        runs with this source's scheme (its cache key) even where the steady iteration had to
+        fall back to another (`steady_flow`'s retries)."""
         flow, _ = steady_flow(self.grid, self.mach, 0.0, self.scheme)
+        flow.scheme = self.scheme
         return flow
 
     def simulate(self, motion: Motion):
