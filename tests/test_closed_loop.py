@@ -231,4 +231,7 @@ def test_open_loop_flutter_speed_scales_with_the_structural_frequencies(factor):
     model = build_model(structure.preset("karpel1981"), "plain", 0.0)
     open_loop = find_flutter(lambda v: model.state_matrices(v)[0], 0.05, 2.0, mu=model.params.mu)
     limit = closed_loop.detuned_flutter(model, zero_compensator(("pitch",), 1.0, 0.1), open_loop, factor)
-    assert limit.speed == pytest.approx(factor * open_loop.flutter_speed, rel=1e-5)
+    # The floor of this comparison, measured: at factor 1 (nothing scaled) the zero-compensator
+    # loop and the open-loop search differ by 5.5e-6; at 0.9 / 1.1 by 1.06e-5 / 1.15e-5 on one
+    # machine's BLAS (1e-5 passed on another). A wrong scaling moves the speed by percents.
+    assert limit.speed == pytest.approx(factor * open_loop.flutter_speed, rel=5e-5)

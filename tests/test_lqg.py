@@ -301,9 +301,16 @@ def test_control_model_has_the_rom_transfer_function_and_flutter_speed(karpel_pl
     design_model = lqg.control_model(model, "forces").model
     assert design_model.n_states < model.n_states
     k = np.linspace(0.0, 1.0, 21)  # the ROM's validation band
-    full = frequency_response(*model.rom.continuous(), k)
+    # Reference: the ROM's own ARMA polynomials at the Tustin points z of k (a 3 x 3 solve each).
+    # Not the full Eq. 10 realization: it is non-minimal (Hankel singular values down to 1e-17 of
+    # the largest), cond(I - A) is 1e16 and its response at k = 0 is off by 2e-4 of the largest
+    # entry on one machine's BLAS (measured), so comparing with it tests the BLAS, not the balancing.
+    rom = model.rom
+    z = (1 + 0.5j * k * rom.ds) / (1 - 0.5j * k * rom.ds)
+    arma = np.array([np.linalg.solve(np.eye(3) - sum(rom.arma_a[i] * zz ** -(i + 1) for i in range(rom.na)),
+                                     sum(rom.arma_b[i] * zz ** -i for i in range(rom.nb))) for zz in z])
     balanced = frequency_response(*design_model.rom.continuous(), k)
-    assert np.abs(balanced - full).max() < 1e-4 * np.abs(full).max()
+    assert np.abs(balanced - arma).max() < 1e-4 * np.abs(arma).max()
     reduced = find_flutter(design_model.state_matrix, 0.05, 2.0, mu=model.params.mu)
     assert reduced.flutter_speed == pytest.approx(open_loop.flutter_speed, rel=1e-4)
 
