@@ -27,8 +27,8 @@ _COMMAND_BODY = struct.Struct("<Qd")     # step, flap_angle
 _MEASUREMENT_BODY = struct.Struct("<Qddd")  # step, plunge, pitch, flap
 
 
-#: Encapsulation, stamp.sec, stamp.nanosec, frame_id "" (length 1, NUL, 3 padding bytes).
-_EMPTY_HEADER = struct.Struct("<4siII4s")
+# Whole messages with an empty frame_id: encapsulation, stamp.sec, stamp.nanosec, frame_id ""
+# (length 1, NUL, 3 padding bytes), then the body.
 _MEASUREMENT = struct.Struct("<4siII4sQddd")
 _COMMAND_HEAD = struct.Struct("<4siII4sQdI")
 

@@ -99,9 +99,9 @@ class _Level:
         self.zeros = np.zeros((ni, nj, 4))
         self.geometry_of = None
 
-    def set_geometry(self, finer, x, y):
-        """Geometry from the finer level's nodes (x, y) and face arrays."""
-        self.x, self.y = x[::2, ::2], y[::2, ::2]
+    def set_geometry(self, finer):
+        """Geometry from the finer level's nodes and face arrays."""
+        self.x, self.y = finer.x[::2, ::2], finer.y[::2, ::2]
         _, _, _, _, self.vol = grid_metrics(self.x, self.y)
         self.sxi, self.syi = restrict_faces(finer.sxi, 0), restrict_faces(finer.syi, 0)
         self.sxj, self.syj = restrict_faces(finer.sxj, 1), restrict_faces(finer.syj, 1)
@@ -139,7 +139,7 @@ class Multigrid:
         source = (flow.x, flow.gi, flow.gj)   # held, so a new array is never mistaken for it
         for level in self.coarse:
             if level.geometry_of is None or any(a is not b for a, b in zip(level.geometry_of, source)):
-                level.set_geometry(finer, finer.x, finer.y)
+                level.set_geometry(finer)
                 level.geometry_of = source
             level.set_boundaries(finer)
             finer = level
@@ -147,7 +147,7 @@ class Multigrid:
     def cycle(self, w_n=None, w_nm1=None, vol_n=None, vol_nm1=None, dt=0.0):
         """One sawtooth V cycle (steady if dt == 0); returns the fine grid's RMS density
         residual at the start of the cycle, as `EulerFlow.iterate` does."""
-        flow, s = self.flow, self.flow.scheme
+        flow = self.flow
         self._refresh()
         steady = dt <= 0.0
         if steady:
@@ -158,22 +158,12 @@ class Multigrid:
         finer_forcing = self.fine_forcing
         starts = []
         for level in self.coarse:
-            fine_res = np.empty_like(finer.w)
-            kernels.dual_time_residual(finer.w, finer_args[0], finer_args[1], finer.vol, finer_args[2],
-                                       finer_args[3], float(dt), s.k2, s.k4, finer.sxi, finer.syi,
-                                       finer.sxj, finer.syj, finer.gi, finer.gj, finer.wall_flux, finer.dsx,
-                                       finer.dsy, finer.far, finer_forcing, fine_res)
+            fine_res = self._residual(finer, *finer_args, dt, finer_forcing)
             level.w[:] = restrict_sum(finer.vol[:, :, None] * finer.w) / level.fine_vol_sum[:, :, None]
             start = level.w.copy()
             level_args = (level.w, level.w, level.vol, level.vol) if steady else \
                 (level.zeros, level.zeros, level.vol, level.vol)
-            coarse_res = np.empty_like(level.w)
-            level.forcing[:] = 0.0
-            kernels.dual_time_residual(level.w, level_args[0], level_args[1], level.vol, level_args[2],
-                                       level_args[3], float(dt), s.k2, s.k4, level.sxi, level.syi,
-                                       level.sxj, level.syj, level.gi, level.gj, level.wall_flux, level.dsx,
-                                       level.dsy, level.far, level.forcing, coarse_res)
-            level.forcing[:] = restrict_sum(fine_res) - coarse_res
+            level.forcing[:] = restrict_sum(fine_res) - self._residual(level, *level_args, dt, level.zeros)
             self._smooth(level, *level_args, dt, level.forcing)
             starts.append(start)
             finer, finer_args, finer_forcing = level, level_args, level.forcing
@@ -182,8 +172,16 @@ class Multigrid:
             level = self.coarse[index]
             target = flow if index == 0 else self.coarse[index - 1]
             target.w += CORRECTION_FACTOR * prolong(level.w - starts[index])
-        flow.w = np.ascontiguousarray(flow.w)
         return rms
+
+    def _residual(self, level, w_n, w_nm1, vol_n, vol_nm1, dt, forcing):
+        """The residual `_smooth` drives to zero on `level`, at its current state."""
+        s = self.flow.scheme
+        res = np.empty_like(level.w)
+        kernels.dual_time_residual(level.w, w_n, w_nm1, level.vol, vol_n, vol_nm1, float(dt), s.k2, s.k4,
+                                   level.sxi, level.syi, level.sxj, level.syj, level.gi, level.gj, level.wall_flux,
+                                   level.dsx, level.dsy, level.far, forcing, res)
+        return res
 
     def _smooth(self, level, w_n, w_nm1, vol_n, vol_nm1, dt, forcing):
         s = self.flow.scheme

@@ -16,7 +16,7 @@ per 250 iterations at Mach 0.3, x2.8 at 0.35, x1.6 at 0.4, decaying at 0.5; with
 smoothing the single grid converged slowly (Mach 0.3: 4e-5 in 1500 iterations) and the G1 base
 flow at Mach 0.4 not at all (a ROM's held-out NRMSE of 42 %). Multigrid (the default) damps that
 mode: with smoothing in both directions it converges to 1e-8 at Mach 0.3 (G0: 399 cycles; G1:
-475) and 0.4 (G1: 721), and diverges without the normal smoothing (G1, Mach 0.3-0.5, within 40
+475) and 0.4 (G1: 721), and diverges without the normal smoothing (G1, Mach 0.3-0.8, within 40
 cycles), so one scheme serves every Mach number.
 """
 from dataclasses import dataclass, asdict
@@ -77,6 +77,12 @@ class SchemeSettings:
             del settings["multigrid_levels"]
         return settings
 
+    @classmethod
+    def from_dict(cls, settings):
+        """The settings whose `as_dict` is `settings` (keys left out there take the values
+        `as_dict` leaves them out at, not the defaults)."""
+        return cls(**{"multigrid_levels": 1, **settings})
+
 
 def grid_metrics(x, y):
     """Face area vectors and cell areas of an O-grid's nodes (ni, nj + 1).
@@ -136,7 +142,7 @@ class EulerFlow:
         self.circulation = 0.0
         self.vortex_correction = True
         self._multigrid = None
-        self._no_forcing = None
+        self._no_forcing = np.zeros((ni, nj, 4))   # the single grid's forcing term
         self.update_far_field()
 
     def set_geometry(self, x, y):
@@ -212,8 +218,6 @@ class EulerFlow:
         if dt <= 0.0:
             w_n = w_nm1 = self.w
             vol_n = vol_nm1 = self.vol
-        if self._no_forcing is None:
-            self._no_forcing = np.zeros(self.w.shape)
         return kernels.pseudo_iteration(
             self.w, w_n, w_nm1, self.vol, vol_n, vol_nm1, float(dt), s.cfl, s.smoothing, s.normal, s.k2, s.k4,
             self.sxi, self.syi, self.sxj, self.syj, self.gi, self.gj, self.wall_flux, self.dsx,

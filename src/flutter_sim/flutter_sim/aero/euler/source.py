@@ -86,8 +86,7 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
                     flow.w = np.ascontiguousarray(data["w"])
                     flow.circulation = float(data["circulation"])
                     if "scheme_used" in data.files:   # the scheme after a divergence retry
-                        # as_dict() leaves multigrid_levels out exactly when it is 1
-                        flow.scheme = SchemeSettings(**{"multigrid_levels": 1, **json.loads(str(data["scheme_used"]))})
+                        flow.scheme = SchemeSettings.from_dict(json.loads(str(data["scheme_used"])))
                     flow.update_far_field()
                     flow.cache_key = key
                     return flow, data["history"].copy()
