@@ -16,7 +16,8 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    involuntary context switches per step (``/proc/<pid>/task/*/schedstat``), where the time goes. ``ratio_to_ping_pong_waitset`` (first round) compares with a bare loop
    that waits like the graph's nodes (``flutter_sim.ros.rclpy_adapter.SubscriptionWait``).
 2. ``realtime``: first what the numbers depend on besides our code (:func:`realtime_facts`:
-   the kernel's preemption model, real-time throttling, the DDS writers' heartbeat period).
+   the kernel's preemption model, real-time throttling, the DDS writers' heartbeat period, the
+   kernel's DAMON memory monitors, whose CPU time each run reports).
    Then ``--realtime-s`` (60) seconds at 1 kHz with the recorder: missed
    deadlines, command latency p50/p99/max, the misses by cause (``timer``: the loop woke or
    published more than dt/2 late; ``gc``: a collection ran in the step; ``controller`` /
@@ -31,7 +32,10 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    0.5 ms late (the loop needs both). Last, ``sentinels``: ``--realtime-sentinel-s`` (20)
    seconds of the run with the recorder again, beside a SCHED_FIFO 99 sentinel on every CPU;
    each missed step is the machine's when a sentinel, above every thread of ours, was held
-   over 0.2 ms in that step (:func:`sentinel_run`), else ours.
+   over 0.2 ms in that step (:func:`sentinel_run`), else ours. With
+   ``--realtime-monitor-paused-s`` (root, default 0: off) the run with the recorder once more
+   while the DAMON monitors are paused (:func:`memory_monitors_paused`, restored after): their
+   share of the misses.
 3. ``run_time``: one 1 s scenario from the command line to a finalized bag, as a user types
    it, cold (``scripts/flutter launch --duration 1``: three processes started; with the
    launcher's per-phase breakdown), against the same run on a graph already up
@@ -47,6 +51,7 @@ flutter_sim.ros_runtime .venv/bin/python bench/bench_graph.py [--sections run_ti
 [--steps 3000] [--rounds 5] [--realtime-s 60]``. Uses isolated ROS domains like everything else.
 """
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -199,14 +204,7 @@ def realtime_facts():
     holds the writer for milliseconds)."""
     import re
 
-    def read(path):
-        try:
-            with open(path) as file:
-                return file.read().strip()
-        except OSError:
-            return None
-
-    cmdline = (read("/proc/cmdline") or "").split()
+    cmdline = (_read("/proc/cmdline") or "").split()
     preempt = next((word.split("=", 1)[1] for word in cmdline if word.startswith("preempt=")), None)
     # A regular expression, not an XML parser: the profile's comments hold "--", which Fast
     # DDS's parser accepts and Python's does not.
@@ -214,9 +212,89 @@ def realtime_facts():
         period = re.search(r"<data_writer\b.*?<heartbeatPeriod>\s*<sec>(\d+)</sec>\s*<nanosec>(\d+)</nanosec>",
                            re.sub(r"<!--.*?-->", "", file.read(), flags=re.S), re.S)
     heartbeat_s = None if period is None else int(period[1]) + int(period[2]) * 1e-9
-    return {"kernel_preempt": preempt, "sched_rt_runtime_us": read("/proc/sys/kernel/sched_rt_runtime_us"),
-            "sched_rt_period_us": read("/proc/sys/kernel/sched_rt_period_us"),
-            "dds_writer_heartbeat_period_s": heartbeat_s if heartbeat_s is not None else "Fast DDS default (3 s)"}
+    return {"kernel_preempt": preempt, "sched_rt_runtime_us": _read("/proc/sys/kernel/sched_rt_runtime_us"),
+            "sched_rt_period_us": _read("/proc/sys/kernel/sched_rt_period_us"),
+            "dds_writer_heartbeat_period_s": heartbeat_s if heartbeat_s is not None else "Fast DDS default (3 s)",
+            "kernel_memory_monitors": memory_monitors()}
+
+
+#: The kernel's DAMON (data access monitoring) sysfs interface: one directory per monitor thread.
+DAMON_KDAMONDS = "/sys/kernel/mm/damon/admin/kdamonds"
+
+
+def _read(path):
+    try:
+        with open(path) as file:
+            return file.read().strip()
+    except OSError:
+        return None
+
+
+def memory_monitors():
+    """The kernel's DAMON monitors (``kdamond`` threads): pid, state, address space, sampling
+    period and scheme actions of each. A VM's platform may run one to hand idle memory back to
+    its host (``paddr`` with a ``pageout`` scheme); each sampling pass then runs in the kernel
+    for about a millisecond, and with ``preempt=none`` no SCHED_FIFO thread can take its CPU
+    meanwhile. Empty without DAMON."""
+    monitors = []
+    for index in sorted(os.listdir(DAMON_KDAMONDS)) if os.path.isdir(DAMON_KDAMONDS) else []:
+        if not index.isdigit():
+            continue
+        base = os.path.join(DAMON_KDAMONDS, index)
+        context = os.path.join(base, "contexts", "0")
+        schemes = os.path.join(context, "schemes")
+        actions = [_read(os.path.join(schemes, name, "action")) for name in sorted(os.listdir(schemes))
+                   if name.isdigit()] if os.path.isdir(schemes) else []
+        monitors.append({"index": index, "pid": _read(os.path.join(base, "pid")),
+                         "state": _read(os.path.join(base, "state")),
+                         "operations": _read(os.path.join(context, "operations")),
+                         "sample_us": _read(os.path.join(context, "monitoring_attrs", "intervals", "sample_us")),
+                         "actions": actions, "paused": _read(os.path.join(context, "pause"))})
+    return monitors
+
+
+def memory_monitor_cpu():
+    """(CPU ns, times run) of the running DAMON monitor threads so far (``/proc/<pid>/schedstat``)."""
+    cpu_ns = runs = 0
+    for monitor in memory_monitors():
+        stat = _read(f"/proc/{monitor['pid']}/schedstat") if monitor["state"] == "on" else None
+        if stat:
+            fields = stat.split()
+            cpu_ns, runs = cpu_ns + int(fields[0]), runs + int(fields[2])
+    return cpu_ns, runs
+
+
+@contextlib.contextmanager
+def memory_monitors_paused():
+    """Pause every running DAMON monitor (root: its context's ``pause`` set and committed) and
+    restore it after, also on an error or Ctrl-C. Yields what was done: "paused N" or why not.
+    Only for a measurement: the monitor is the machine's, the project leaves it alone otherwise."""
+    running = [monitor["index"] for monitor in memory_monitors() if monitor["state"] == "on"
+               and monitor["paused"] == "N"]
+    if not running:
+        yield "nothing to pause (no running DAMON monitor with a pause switch)"
+        return
+
+    def set_pause(index, value):
+        base = os.path.join(DAMON_KDAMONDS, index)
+        with open(os.path.join(base, "contexts", "0", "pause"), "w") as file:
+            file.write(value)
+        with open(os.path.join(base, "state"), "w") as file:
+            file.write("commit")   # a running monitor takes changed settings only when committed
+
+    paused = []
+    try:
+        try:
+            for index in running:
+                set_pause(index, "Y")
+                paused.append(index)
+        except OSError as error:
+            yield f"refused: {error.strerror} (pausing DAMON needs root)"
+            return
+        yield f"paused {len(paused)}"
+    finally:
+        for index in paused:
+            set_pause(index, "N")
 
 
 def emit(section, **record):
@@ -330,12 +408,17 @@ def realtime_run(duration_s, bag_dir, record=True):
 
     scenario = Scenario(speed_ratio=1.1, duration_s=duration_s)
     loadavg = load()
-    summary = run_scenario(scenario, os.path.join(bag_dir, f"realtime{int(record)}") if record else None,
-                           plant={"mode": "realtime"}, controller={"controller": "lqg"})
+    monitor_before = memory_monitor_cpu()
+    # a new directory per run: the sections make several
+    bag = os.path.join(bag_dir, f"realtime_{len(os.listdir(bag_dir))}") if record else None
+    summary = run_scenario(scenario, bag, plant={"mode": "realtime"}, controller={"controller": "lqg"})
+    monitor_cpu_ns, monitor_runs = (after - before for after, before in zip(memory_monitor_cpu(), monitor_before))
     keys = ("steps", "missed_steps", "late_commands", "overruns", "latency_us", "wake_lateness_us", "miss_causes",
-            "first_missed_steps", "gc_collections", "rss_growth_bytes", "realtime_setup", "loop_wall_s",
-            "timeline_unix_s")
-    result = {"duration_s": duration_s, "recorder": record, "load": loadavg, **{key: summary[key] for key in keys}}
+            "first_missed_steps", "gc_collections", "rss_growth_bytes", "python_block_growth", "realtime_setup",
+            "loop_wall_s", "timeline_unix_s")
+    result = {"duration_s": duration_s, "recorder": record, "load": loadavg, **{key: summary[key] for key in keys},
+              # from the graph's start to its end: a few seconds more than the loop
+              "kernel_memory_monitor_cpu_ms": monitor_cpu_ns / 1e6, "kernel_memory_monitor_runs": monitor_runs}
     result["target_met"] = summary["missed_steps"] == 0 and summary["latency_us"]["p99"] < 500
     result["plant_memory_growth_target_met"] = (summary["rss_growth_bytes"] is not None
                                                 and summary["rss_growth_bytes"] < 1 << 20)
@@ -443,6 +526,10 @@ def realtime_sections(args, bag_dir):
         emit("realtime", timer_floor=timer_floor(args.timer_floor_s))
     if args.realtime_sentinel_s > 0:
         emit("realtime", sentinels=sentinel_run(args.realtime_sentinel_s, bag_dir))
+    if args.realtime_monitor_paused_s > 0:
+        with memory_monitors_paused() as done:
+            result = realtime_run(args.realtime_monitor_paused_s, bag_dir) if done.startswith("paused") else None
+        emit("realtime", kernel_memory_monitors_paused={"pausing": done, **(result or {})})
 
 
 FLUTTER = os.path.join(ROOT, "scripts", "flutter")
@@ -557,6 +644,9 @@ def main():
     parser.add_argument("--timer-floor-s", type=float, default=20.0, help="bare SCHED_FIFO 1 kHz wait loop [s]")
     parser.add_argument("--realtime-sentinel-s", type=float, default=20.0,
                         help="real-time run with the recorder and a SCHED_FIFO 99 sentinel per CPU [s] (0: skip)")
+    parser.add_argument("--realtime-monitor-paused-s", type=float, default=0.0,
+                        help="real-time run with the recorder while the kernel's DAMON memory monitors are "
+                             "paused (root; restored after) [s] (0: skip)")
     parser.add_argument("--run-time-rounds", type=int, default=3, help="cold / up-graph pairs of one 1 s scenario")
     parser.add_argument("--recorder-messages", type=int, default=20000)
     parser.add_argument("--cpu-affinity", default=None,

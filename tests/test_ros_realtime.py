@@ -1,11 +1,12 @@
 """Tests of flutter_sim.ros.realtime: kernel set-up report, allocation-free statistics."""
 import json
+import re
 import subprocess
 import sys
 
 import numpy as np
 
-from flutter_sim.ros.realtime import GcWatch, LatencyHistogram, StepClock
+from flutter_sim.ros.realtime import HEAP_RESERVE_BYTES, GcWatch, LatencyHistogram, StepClock
 
 
 def test_latency_histogram_percentiles_match_numpy_within_one_bin():
@@ -61,6 +62,31 @@ def test_configure_realtime_reports_what_the_kernel_granted_or_refused():
     for key in ("sched_fifo", "mlockall", "affinity"):
         assert report[key].startswith(("granted", "refused: E")), report
     assert report["gc"].startswith("frozen")
+    assert report["heap_reserve"].startswith("2 MiB")
+
+
+def _arenas_before_and_after_retaining_small_objects(reserve):
+    """The interpreter's current small-object arenas (``sys._debugmallocstats``, on the C
+    stderr) in a fresh child before and after it keeps 0.9 MiB of new small objects."""
+    script = ("import sys\n"
+              "from flutter_sim.ros.realtime import reserve_python_heap\n"
+              f"{'reserve_python_heap()' if reserve else 'pass'}\n"
+              "sys._debugmallocstats()\n"
+              "kept = [(index, None) for index in range(900 * 1024 // 96)]\n"
+              "sys._debugmallocstats()\n")
+    stats = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                           env={"PYTHONPATH": ":".join(sys.path)}).stderr
+    return [int(count) for count in re.findall(r"# arenas allocated current\s*=\s*(\d+)", stats)]
+
+
+def test_the_heap_reserve_takes_later_small_objects_without_a_new_arena():
+    # Under mlockall a new arena is resident whole: 1 MiB of growth at once.
+    assert HEAP_RESERVE_BYTES > 900 * 1024
+    before, after = _arenas_before_and_after_retaining_small_objects(reserve=True)
+    assert after == before
+    # the control: without the reserve the same objects need new arenas
+    before, after = _arenas_before_and_after_retaining_small_objects(reserve=False)
+    assert after > before
 
 
 def test_configure_realtime_does_the_slow_set_up_before_the_fifo_policy(monkeypatch):

@@ -43,6 +43,7 @@ Run: ``python -m flutter_sim.ros.plant_node --ros-args --params-file plant.yaml`
 """
 import json
 import os
+import sys
 import time
 
 from rclpy.node import Node
@@ -148,6 +149,7 @@ class PlantNode(Node):
         self.loop_wall_ns = 0           # time spent stepping (playing or stepping by service)
         self._loop_time_from_ns = None
         self.rss_after_start = self.rss_at_end = None
+        self.blocks_after_start = self.blocks_at_end = None
         self.peers_ready_since = None
         self.discovery_deadline = time.monotonic() + self.discovery_timeout_s
         self.discovery_timer = self.create_timer(0.002, self.wait_for_peers)
@@ -301,7 +303,7 @@ class PlantNode(Node):
                                f"step={self.k} flap_angle={commanded!r} applied={applied!r}")
         self.k += 1
         if self.k == 1000:
-            self.rss_after_start = _rss_bytes()
+            self.rss_after_start, self.blocks_after_start = _rss_bytes(), sys.getallocatedblocks()
         if self.k < self.n_steps:
             self.publish_step()
         else:
@@ -530,6 +532,10 @@ class PlantNode(Node):
             "cpu_affinity": self.affinity,
             # Resident memory from step 1000 to the last step: flat if nothing grows with the steps.
             "rss_growth_bytes": None if self.rss_after_start is None else self.rss_at_end - self.rss_after_start,
+            # Python's allocated memory blocks over the same steps: what grows, without the
+            # allocator's 1 MiB arena granularity (under mlockall an arena is resident whole).
+            "python_block_growth": (None if self.blocks_after_start is None
+                                    else self.blocks_at_end - self.blocks_after_start),
             "timeline_unix_s": dict(self.timeline),
             "scenario": self.scenario.as_dict(),
         }
@@ -544,7 +550,7 @@ class PlantNode(Node):
         self.ended = True
         self.stop_loop_clock()
         self.timeline["ended"] = time.time()
-        self.rss_at_end = _rss_bytes()
+        self.rss_at_end, self.blocks_at_end = _rss_bytes(), sys.getallocatedblocks()
         counts = self.commands.counts
         self.write_summary()  # before the end event: whoever waits for it finds the summary
         self.publish_event(
@@ -572,7 +578,7 @@ class PlantNode(Node):
         # the run got, with ``ended`` false.
         if self.run_started and not self.ended:
             self.stop_loop_clock()
-            self.rss_at_end = _rss_bytes()
+            self.rss_at_end, self.blocks_at_end = _rss_bytes(), sys.getallocatedblocks()
             self.write_summary()
         super().destroy_node()
 

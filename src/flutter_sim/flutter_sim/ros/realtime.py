@@ -24,6 +24,31 @@ _MCL_CURRENT, _MCL_FUTURE = 1, 2
 DEFAULT_PRIORITY = 80
 
 
+#: Small-object memory :func:`configure_realtime` faults in (locked) and frees again before the
+#: loop [bytes]. The interpreter keeps freed objects on its free lists and keeps one empty arena,
+#: so a run's churn reuses this memory: measured in the plant, up to about 1,000 blocks of
+#: about 60 B stay allocated by a 60 s run without growing with the steps (tuple and float free
+#: lists refilling, ``tracemalloc``: inside ``Publisher.publish``). Without the reserve, under
+#: ``mlockall`` a new 1 MiB arena is resident whole the moment it is created: two of seven 60 s
+#: runs grew by exactly 1 MiB.
+HEAP_RESERVE_BYTES = 2 << 20
+
+
+def reserve_python_heap(nbytes=HEAP_RESERVE_BYTES):
+    """Allocate about `nbytes` of small objects and free them: the interpreter's small-object
+    allocator then holds that much ready memory (faulted in, locked under ``mlockall``).
+
+    Returns
+    -------
+    str
+        What was reserved, for :func:`configure_realtime`'s report.
+    """
+    # A 2-tuple and its int: two small blocks, about 96 B.
+    reserve = [(index, None) for index in range(nbytes // 96)]
+    del reserve
+    return f"{nbytes / 2**20:g} MiB of small objects allocated and freed"
+
+
 def _refusal(exc):
     return f"refused: {errno.errorcode.get(exc.errno, exc.errno)} ({os.strerror(exc.errno)})"
 
@@ -47,7 +72,8 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
     -------
     dict
         ``sched_fifo``, ``mlockall``, ``affinity``: ``"granted ..."``, ``"refused: ..."`` or
-        ``"not requested"``; ``gc``: what was done to the garbage collector.
+        ``"not requested"``; ``gc``: what was done to the garbage collector; ``heap_reserve``:
+        see :func:`reserve_python_heap`.
     """
     report = {}
     # Everything slow first, at the normal policy: mlockall faults in every mapped page (a
@@ -64,6 +90,7 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
     else:
         report["mlockall"] = "not requested"
     report["affinity"] = pin_threads(cpus)
+    report["heap_reserve"] = reserve_python_heap()
     # Everything built so far (model, messages, rclpy objects) lives for the whole run: moved
     # out of the collector's generations, a collection during the loop scans only new objects.
     gc.collect()
