@@ -28,6 +28,7 @@ Usage: .venv/bin/python scripts/full_plant_comparison.py vortex [OUT_DIR] [--rat
 """
 import argparse
 import csv
+import hashlib
 import json
 import math
 import os
@@ -371,13 +372,17 @@ def _large_case_key(args, grid, flap, ratio, controller, kind, duration):
 
 
 def _solver_tag():
-    """Suffix of the case keys of the large-amplitude study by the solver's pseudo-time iteration:
-    "" for the single grid (the keys from before multigrid), "_mgN" for N-level multigrid (its
-    ROMs, v*_f and designs differ slightly, so its cases are not mixed with the single grid's)."""
+    """Suffix of the case keys of the large-amplitude study by the solver's settings: "" for the
+    single-grid defaults (the keys from before multigrid), else "_s" and a digest of every
+    setting (`SchemeSettings.as_dict`, what keys the base-flow and ROM caches), so a case
+    computed with other settings (multigrid levels, correction factors, dissipation) is never
+    taken for this one."""
     from flutter_sim.aero.euler.solver import SchemeSettings
 
-    levels = getattr(SchemeSettings(), "multigrid_levels", 1)
-    return "" if levels == 1 else f"_mg{levels}"
+    settings = SchemeSettings().as_dict()
+    if settings == SchemeSettings(multigrid_levels=1).as_dict():
+        return ""
+    return "_s" + hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]
 
 
 def _large_amplitude(args, bar):
