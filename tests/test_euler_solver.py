@@ -96,3 +96,22 @@ def test_single_grid_scheme_keys_the_caches_as_before_multigrid():
     assert SchemeSettings().as_dict() == dict(before, **multigrid)
     assert SchemeSettings(normal_smoothing=0.0).as_dict() == dict(before, normal_smoothing=0.0, **multigrid)
     assert SchemeSettings.from_dict(SchemeSettings().as_dict()) == SchemeSettings()
+
+
+def test_iterations_on_a_fine_grid_reuse_the_memory_they_free():
+    # glibc's default handed the cycle's grid-sized temporaries back to the kernel and faulted
+    # them in again every cycle (measured without the setting: G2 1,250-1,300 page faults per
+    # cycle, G3 19,000).
+    import resource
+
+    from flutter_sim.aero.euler.solver import retain_freed_memory
+
+    flow = EulerFlow(make_grid("G2"), 0.5, 1.25)
+    assert retain_freed_memory()
+    for _ in range(3):   # compilation and the heap's growth to its working size
+        flow.iterate()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(5):
+        flow.iterate()
+    faults_per_cycle = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5
+    assert faults_per_cycle < 100

@@ -19,6 +19,8 @@ mode: with smoothing in both directions it converges to 1e-8 at Mach 0.3 (G0: 39
 475) and 0.4 (G1: 721), and diverges without the normal smoothing (G1, Mach 0.3-0.8, within 40
 cycles), so one scheme serves every Mach number.
 """
+import ctypes
+import functools
 from dataclasses import dataclass, asdict
 
 import numpy as np
@@ -35,6 +37,39 @@ GAMMA = kernels.GAMMA
 LOST_CONVERGENCE_FACTOR = 1e4
 # The point-vortex far-field correction is centred at the quarter chord.
 VORTEX_CENTRE = (0.25, 0.0)
+
+
+#: glibc ``mallopt`` parameter numbers (malloc.h) and the values :func:`retain_freed_memory` sets.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+#: Arrays above this many bytes come from ``mmap`` (glibc's largest default).
+MMAP_THRESHOLD_BYTES = 32 << 20
+#: Free memory at the top of the heap beyond this is handed back to the kernel.
+TRIM_THRESHOLD_BYTES = 1 << 30
+
+
+@functools.cache
+def retain_freed_memory():
+    """Ask the C allocator to keep the memory the solver frees, for the process's lifetime.
+
+    The iterations allocate and free temporaries of the grid's size every cycle (5 MB per
+    state-sized array on G3). glibc's default handed them back to the kernel (heap trimming, a
+    fresh ``mmap`` per large array) and the kernel zeroed and faulted them in again each time:
+    measured per multigrid cycle, 19,000 page faults and 39 ms of system time on G3 (18 % of the
+    cycle's CPU), 1,300 faults and 6 % on G2, none on G1. With the heap kept, 60 faults on G3 and
+    no system time; the arithmetic is the same. Process-wide, once; a no-op without glibc.
+
+    Returns
+    -------
+    bool
+        Whether both settings were taken.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mmap_set = mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    trim_set = mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES)
+    return bool(mmap_set and trim_set)
 
 
 @dataclass(frozen=True)
@@ -135,6 +170,7 @@ class EulerFlow:
     """
 
     def __init__(self, grid, mach, alpha_deg=0.0, scheme=None):
+        retain_freed_memory()
         self.grid, self.mach = grid, float(mach)
         self.scheme = SchemeSettings() if scheme is None else scheme
         self.alpha = np.radians(alpha_deg)
