@@ -11,6 +11,7 @@ Sections (each regenerates its own table, CSV and PNG; run through `make validat
 """
 import argparse
 import csv
+import functools
 import json
 import math
 import os
@@ -143,7 +144,10 @@ def _preset_name(preset):
     return preset or DEFAULT_PRESET
 
 
+@functools.cache
 def _commit():
+    """The checkout's commit when this run started (`main` asks first): a ROM trained for an
+    hour is recorded at the code that trained it, not at a commit made meanwhile."""
     try:
         return subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, check=True).stdout.strip()
@@ -559,6 +563,7 @@ def main(argv=None):
     every.set_defaults(run=lambda _: [main(section) for section in (
         ["roms"], ["harmonic"], ["linearity"], ["boundary"], ["grid"])])
     args = parser.parse_args(argv)
+    _commit()
     args.run(args)
     return 0
 
