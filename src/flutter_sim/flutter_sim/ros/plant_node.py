@@ -86,9 +86,10 @@ MISS_CAUSES = ("timer", "gc", "controller", "dds", "no_command")
 LISTED_MISSES = 256
 
 
-def _rss_bytes():
+def _memory_sample():
+    """(resident set [bytes], Python's allocated memory blocks) of this process now."""
     with open("/proc/self/statm") as statm:
-        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE"), sys.getallocatedblocks()
 
 
 class PlantNode(Node):
@@ -303,7 +304,7 @@ class PlantNode(Node):
                                f"step={self.k} flap_angle={commanded!r} applied={applied!r}")
         self.k += 1
         if self.k == 1000:
-            self.rss_after_start, self.blocks_after_start = _rss_bytes(), sys.getallocatedblocks()
+            self.rss_after_start, self.blocks_after_start = _memory_sample()
         if self.k < self.n_steps:
             self.publish_step()
         else:
@@ -550,7 +551,7 @@ class PlantNode(Node):
         self.ended = True
         self.stop_loop_clock()
         self.timeline["ended"] = time.time()
-        self.rss_at_end, self.blocks_at_end = _rss_bytes(), sys.getallocatedblocks()
+        self.rss_at_end, self.blocks_at_end = _memory_sample()
         counts = self.commands.counts
         self.write_summary()  # before the end event: whoever waits for it finds the summary
         self.publish_event(
@@ -578,7 +579,7 @@ class PlantNode(Node):
         # the run got, with ``ended`` false.
         if self.run_started and not self.ended:
             self.stop_loop_clock()
-            self.rss_at_end, self.blocks_at_end = _rss_bytes(), sys.getallocatedblocks()
+            self.rss_at_end, self.blocks_at_end = _memory_sample()
             self.write_summary()
         super().destroy_node()
 
