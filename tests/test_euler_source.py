@@ -1,5 +1,6 @@
 """EulerSource: the TrainingSource contract, settings, bad input; the cfd CLI's errors."""
 import json
+import os
 
 import numpy as np
 import pytest
@@ -79,6 +80,53 @@ def test_simulate_a_short_plunge_from_rest():
     assert loads.shape == (n, 3)
     assert np.abs(loads[:3]).max() < 1e-7
     assert loads[-1, 0] > 0.0 and np.all(np.isfinite(loads))
+
+
+def _pitch_then_flap(ds, n=30, flap_start=20):
+    """Pitch pulse first, the flap moving only from sample `flap_start` (as the 3211 record)."""
+    rate = np.zeros((n, 3))
+    rate[2:8, 1] = 2e-3
+    rate[flap_start:flap_start + 6, 2] = 4e-3
+    return Motion(ds, np.cumsum(rate, axis=0) * ds, rate)
+
+
+def test_a_flap_free_prefix_is_shared_between_flaps_bit_for_bit(tmp_path, monkeypatch):
+    from flutter_sim.aero.euler.unsteady import UnsteadyRun
+    steps = []
+    original_step = UnsteadyRun.step
+    monkeypatch.setattr(UnsteadyRun, "step", lambda run, xi, rate: steps.append(1) or original_step(run, xi, rate))
+    plain = EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", progress=False)
+    motion = _pitch_then_flap(plain.ds)
+    plain_loads = plain.simulate(motion)
+    morph = EulerSource(-0.4, 0.5, 3, 0.5, grid="G0", progress=False)   # another flap kind and hinge
+    inputs = np.hstack([motion.displacement, motion.rate])
+    key, path = morph.shared_prefix_path(inputs[:20])
+    assert morph._shared_prefix_steps(inputs) == 20 and os.path.exists(path)
+    assert (key, path) == plain.shared_prefix_path(inputs[:20])
+    steps.clear()
+    resumed = morph.simulate(motion)
+    assert len(steps) == 10 and len(morph.last_run.inner_counts) == 30
+    os.unlink(path)
+    steps.clear()
+    from_rest = morph.simulate(motion)
+    assert len(steps) == 30
+    np.testing.assert_array_equal(resumed, from_rest)
+    # the flap-free part differs between the flaps in C_beta only; afterwards in all loads
+    np.testing.assert_array_equal(resumed[:20, :2], plain_loads[:20, :2])
+    assert np.abs(resumed[:20, 2] - plain_loads[:20, 2]).max() > 0
+    assert np.abs(resumed[20:] - plain_loads[20:]).min() > 0
+    # another elastic axis moves the pitch motion's flow: its own prefix
+    assert EulerSource(-0.3, 0.6, 1, 0.5, grid="G0").shared_prefix_path(inputs[:20])[1] != path
+
+
+def test_which_motions_share_a_prefix():
+    source = EulerSource(-0.4, 0.6, 1, 0.5, grid="G0")
+    inputs = np.zeros((100, 6))
+    inputs[40:, 2] = 1e-3
+    assert source._shared_prefix_steps(inputs) == 40
+    inputs[5, 5] = 1e-3   # a flap rate alone counts as motion
+    assert source._shared_prefix_steps(inputs) == 0   # 5 steps: under a tenth of the record
+    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion="ale")._shared_prefix_steps(np.zeros((100, 6))) == 0
 
 
 def test_first_harmonic_fit():

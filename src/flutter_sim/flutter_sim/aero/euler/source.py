@@ -105,19 +105,24 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
                 raise
             scheme = _fallback(scheme)
     if cache:
-        os.makedirs(cache_dir(), exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=cache_dir(), suffix=".npz.tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(handle, w=flow.w, circulation=flow.circulation, history=history, key=json.dumps(key, sort_keys=True),
-                         scheme_used=json.dumps(flow.scheme.as_dict()))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        _save_atomically(path, w=flow.w, circulation=flow.circulation, history=history,
+                         key=json.dumps(key, sort_keys=True), scheme_used=json.dumps(flow.scheme.as_dict()))
     flow.cache_key = key
     return flow, history
+
+
+def _save_atomically(path, **arrays):
+    """``np.savez`` to `path` whole or not at all (a temporary file beside it, then a rename)."""
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def _fallback(scheme):
@@ -231,7 +236,15 @@ class EulerSource:
         return flow
 
     def simulate(self, motion: Motion):
-        """Load coefficients [C_l, C_m, C_beta] (n, 3) of a sampled motion starting from rest."""
+        """Load coefficients [C_l, C_m, C_beta] (n, 3) of a sampled motion starting from rest.
+
+        In transpiration mode, a motion whose flap stays at rest over a leading part of the
+        record (the 3211 training: plunge and pitch come first) shares that part with every
+        flap kind and hinge: the flow never sees the flap mode there. The flow's time levels at
+        the end of that part and its wall forces up to there are cached (`shared_prefix_path`),
+        so the next flap's run resumes from them; its loads are the same to the last bit as
+        those of the run from rest (tests/test_euler_source.py).
+        """
         from tqdm import tqdm
         # the vortex solver's sub-step interpolation of a sampled motion (one rule for both sources)
         from flutter_sim.aero.vortex import _hermite_substeps
@@ -242,16 +255,81 @@ class EulerSource:
         # the first sample is reached from rest in steps_per_sample steps as well
         lead = np.linspace(0.0, 1.0, self.steps_per_sample + 1)[1:-1, None] * sub[:1]
         inputs = np.vstack([lead, sub]) if self.steps_per_sample > 1 else sub
+        offset = len(lead) if self.steps_per_sample > 1 else 0
+
+        def sample_of(index):
+            sample, remainder = divmod(index - offset, self.steps_per_sample)
+            return sample if index >= offset and remainder == 0 else None
+
         loads = np.empty((motion.n_samples, 3))
         bar = tqdm(total=len(inputs), desc=f"euler {self.grid} M{self.mach:g} {self.motion}", unit="step",
                    disable=(None if self.progress is None else not self.progress), leave=False)
-        offset = len(lead) if self.steps_per_sample > 1 else 0
-        for index, row in enumerate(inputs):
+        shared = self._shared_prefix_steps(inputs)
+        key, path = self.shared_prefix_path(inputs[:shared]) if shared else (None, None)
+        start, prefix_forces = 0, []
+        if shared and (saved := self._load_shared_prefix(key, path, shared, run)) is not None:
+            for index, forces in enumerate(saved):
+                if (sample := sample_of(index)) is not None:
+                    loads[sample] = run.coefficients(forces, inputs[index, :3]) - run.base_loads
+            start = shared
+            bar.update(shared)
+        for index in range(start, len(inputs)):
+            row = inputs[index]
             value = run.step(row[:3], row[3:])
-            sample, remainder = divmod(index - offset, self.steps_per_sample)
-            if index >= offset and remainder == 0:
+            if (sample := sample_of(index)) is not None:
                 loads[sample] = value
+            if index < shared:
+                prefix_forces.append(run.forces)
+                if index + 1 == shared:
+                    _save_atomically(path, key=json.dumps(key, sort_keys=True), forces=np.array(prefix_forces),
+                                     **run.time_levels())
             bar.update()
         bar.close()
         self.last_run = run
         return loads
+
+    def _shared_prefix_steps(self, inputs):
+        """Leading BDF2 steps of `inputs` (rows [xi, d xi/ds]) with the flap exactly at rest, if
+        they are worth sharing (transpiration, at least a tenth of the record); else 0."""
+        if self.motion != "transpiration":
+            return 0   # an ALE grid's rest position already depends on the flap kind (round-off)
+        moving = np.flatnonzero((inputs[:, 2] != 0.0) | (inputs[:, 5] != 0.0))
+        steps = int(moving[0]) if moving.size else len(inputs)
+        return steps if steps >= max(1, len(inputs) // 10) else 0
+
+    def shared_prefix_path(self, prefix_inputs):
+        """Cache key and file of the time levels after the flap-free steps `prefix_inputs`
+        (rows [xi, d xi/ds]): the settings without the flap (its order and hinge) and a digest
+        of the steps' inputs.
+
+        Returns
+        -------
+        key : dict
+        path : str
+        """
+        settings = {name: value for name, value in self.settings().items() if name not in ("flap_order", "c")}
+        key = {"shared_prefix": settings,
+               "inputs": hashlib.sha256(np.ascontiguousarray(prefix_inputs, dtype=float).tobytes()).hexdigest()}
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+        return key, os.path.join(cache_dir(), f"prefix-{digest}.npz")
+
+    @staticmethod
+    def _load_shared_prefix(key, path, steps, run):
+        """Resume `run` from the cached prefix of `steps` steps at `path`; its wall forces per step,
+        or None if there is none or it does not fit (then it is recomputed and overwritten)."""
+        if not os.path.exists(path):
+            return None
+        try:
+            with np.load(path) as data:
+                if json.loads(str(data["key"])) != key or data["forces"].shape[0] != steps:
+                    return None
+                levels = {name: data[name] for name in ("w_n", "w_nm1", "vol_n", "vol_nm1", "step_index",
+                                                        "inner_counts")}
+                forces = data["forces"].copy()
+        except (OSError, ValueError, KeyError):
+            return None
+        try:
+            run.resume(levels)
+        except InputError:
+            return None
+        return forces

@@ -6,7 +6,9 @@ case is independent: its ROM goes to the ROM cache (`flutter_sim.rom.cached_rom`
 atomically) as soon as it is finished, so an interrupted sweep keeps its finished ROMs and a
 rerun skips them. Cases whose source has a steady base flow (`EulerSource.base_flow`) share it
 per Mach number: the base flows are computed first, one task per Mach number, so that two
-workers never converge the same steady flow at once. A failing case (a diverging CFD run, a
+workers never converge the same steady flow at once. Cases are flap-major, so every flap
+after the first finds the flap-free first part of its 3211 record (plunge and pitch) cached by
+the first (`EulerSource.simulate`). A failing case (a diverging CFD run, a
 corrupt cache file) is reported in its outcome and does not stop the others.
 
 Workers are separate processes (``spawn``: each imports the solver afresh; the numba kernels

@@ -125,8 +125,15 @@ class UnsteadyRun:
         self._pending = (x, y, (swept_i, swept_j))
 
     # ---- loads --------------------------------------------------------------------------
-    def loads(self, xi):
-        """[C_l, C_m about the elastic axis, C_beta] of the current state at displacement xi."""
+    def wall_forces(self, xi):
+        """Pressure forces on the wall faces of the current state at displacement xi.
+
+        Returns
+        -------
+        ndarray, shape (4, ni)
+            [f_x, f_y, x, y] per wall face: the force (pressure minus free-stream pressure
+            times the face's area vector, nominal units) and the face mid-point.
+        """
         flow = self.flow
         if self.mode == "transpiration":
             xw, yw = self._wall_nodes_linear(xi)
@@ -135,11 +142,15 @@ class UnsteadyRun:
         xp, yp = np.append(xw, xw[0]), np.append(yw, yw[0])
         sx, sy = -np.diff(yp), np.diff(xp)
         dp = flow.wall_pressure() - 1.0 / GAMMA
-        fx, fy = -dp * sx, -dp * sy
-        xm, ym = 0.5 * (xp[1:] + xp[:-1]), 0.5 * (yp[1:] + yp[:-1])
+        return np.array([-dp * sx, -dp * sy, 0.5 * (xp[1:] + xp[:-1]), 0.5 * (yp[1:] + yp[:-1])])
+
+    def coefficients(self, forces, xi):
+        """[C_l, C_m about the elastic axis, C_beta] of wall forces (`wall_forces`) at xi, with
+        this run's elastic axis and flap mode."""
+        fx, fy, xm, ym = forces
         h_over_b, alpha, _ = xi
         b = SEMICHORD
-        q = 0.5 * flow.mach**2
+        q = 0.5 * self.flow.mach**2
         x_ea, y_ea = self.kin.x_ea, -h_over_b * b
         moment = np.sum(fx * (ym - y_ea) - fy * (xm - x_ea))
         # flap mode at the rest face mid-points, rotated with the pitch
@@ -150,6 +161,10 @@ class UnsteadyRun:
         mx, my = ca * mode[0] + sa * mode[1], -sa * mode[0] + ca * mode[1]
         flap_work = np.sum(fx * mx + fy * my)
         return np.array([fy.sum() / (q * 2 * b), moment / (q * (2 * b) ** 2), flap_work / (q * (2 * b) ** 2)])
+
+    def loads(self, xi):
+        """[C_l, C_m about the elastic axis, C_beta] of the current state at displacement xi."""
+        return self.coefficients(self.wall_forces(xi), xi)
 
     # ---- time step ----------------------------------------------------------------------
     def step(self, xi, rate):
@@ -179,4 +194,29 @@ class UnsteadyRun:
         if self.mode == "ale":
             self.x_prev, self.y_prev, self.swept_prev = self._pending
         self.step_index += 1
-        return self.loads(xi) - self.base_loads
+        self.forces = self.wall_forces(xi)
+        return self.coefficients(self.forces, xi) - self.base_loads
+
+    # ---- resuming on a fixed grid ---------------------------------------------------------
+    def time_levels(self):
+        """What the next `step` reads of the past on a fixed grid (transpiration): copies of the
+        two time levels, their cell volumes, the step count and the inner-iteration counts."""
+        if self.mode != "transpiration":
+            raise InputError("time levels resume a fixed-grid (transpiration) run only")
+        return {"w_n": self.w_n.copy(), "w_nm1": self.w_nm1.copy(), "vol_n": self.vol_n.copy(),
+                "vol_nm1": self.vol_nm1.copy(), "step_index": np.array(self.step_index),
+                "inner_counts": np.array(self.inner_counts, dtype=np.int64)}
+
+    def resume(self, levels):
+        """Continue from `time_levels` of a run on the same grid, flow and time step: the next
+        `step` is the one that run would have taken (the section's modes may differ where its
+        motion so far did not use them)."""
+        if self.mode != "transpiration":
+            raise InputError("time levels resume a fixed-grid (transpiration) run only")
+        if levels["w_n"].shape != self.w_n.shape:
+            raise InputError(f"time levels of shape {levels['w_n'].shape} do not fit this grid {self.w_n.shape}")
+        self.w_n, self.w_nm1 = levels["w_n"].copy(), levels["w_nm1"].copy()
+        self.vol_n, self.vol_nm1 = levels["vol_n"].copy(), levels["vol_nm1"].copy()
+        self.flow.w = self.w_n.copy()
+        self.step_index = int(levels["step_index"])
+        self.inner_counts = [int(n) for n in levels["inner_counts"]]
