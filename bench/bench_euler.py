@@ -12,9 +12,17 @@ capped at 6000 iterations), and 20 physical steps of a small pitch-plunge-flap m
 default inner tolerance (CPU per step, inner iterations or cycles per step, and the largest load
 error against the same steps converged to a 1e-5 drop).
 Optionally (``--training``) one 3211 training run on G1 at Mach 0.5, timed in CPU seconds
-(the target is 300 s on one core).
+(the target is 300 s on one core): from rest, then for a second flap kind resuming from the
+shared flap-free first part (`EulerSource.simulate`), with their ratio.
+
+``--sweep``: the whole Fig. 10 sweep (4 flaps x Mach 0.4-0.9 on G1, ``--sweep-machs``) with
+``--workers`` processes (default 2; ``--sweep-grid G0`` for a quick check) from an empty cache (its own temporary
+``FLUTTER_CACHE_DIR``: base flows, shared prefixes and ROMs all computed), in wall time against
+the 60-minute target; then the same sweep again, all cached, and how many of its ROMs are
+equal bit for bit to same-key ROMs of the project's cache (``cache/rom``), where there are.
 
 Usage: .venv/bin/python bench/bench_euler.py [--grids G0 G1 G2] [--multigrid G1] [--training]
+       [--sweep [--sweep-machs 0.4 0.5 ...] [--workers 2]]
 """
 import argparse
 import os
@@ -126,22 +134,69 @@ def bench_multigrid(name):
 def bench_training():
     from flutter_sim.aero.euler.source import EulerSource, steady_flow
     from flutter_sim.rom import training_motion
-    source = EulerSource(-0.4, 0.6, 1, 0.5, grid="G1", progress=True)
     steady_flow("G1", 0.5)  # cached base flow, not timed
-    motion = training_motion(source.ds)
-    wall, cpu = time.perf_counter(), time.process_time()
-    source.simulate(motion)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    print(f"3211 training, G1, Mach 0.5: {motion.n_samples} samples, {cpu:.0f} s CPU ({wall:.0f} s wall), "
-          f"{np.mean(source.last_run.inner_counts):.1f} inner iterations per step; target 300 s: "
-          f"ratio {cpu / 300.0:.2f}")
+    cpu = {}
+    for label, flap_order in (("from rest", 1), ("resumed", 2)):
+        source = EulerSource(-0.4, 0.6, flap_order, 0.5, grid="G1", progress=True)
+        motion = training_motion(source.ds)
+        if label == "from rest":   # the first flap computes the shared part itself
+            inputs = np.hstack([motion.displacement, motion.rate])
+            _, prefix = source.shared_prefix_path(inputs[:source._shared_prefix_steps(inputs)])
+            if os.path.exists(prefix):
+                os.unlink(prefix)
+        wall, start = time.perf_counter(), time.process_time()
+        source.simulate(motion)
+        wall, cpu[label] = time.perf_counter() - wall, time.process_time() - start
+        print(f"3211 training, G1, Mach 0.5, flap order {flap_order} ({label}): {motion.n_samples} samples, "
+              f"{cpu[label]:.0f} s CPU ({wall:.0f} s wall), {np.mean(source.last_run.inner_counts):.1f} inner "
+              f"iterations per step; target 300 s: ratio {cpu[label] / 300.0:.2f}", flush=True)
+    print(f"3211 training: resumed / from rest CPU = {cpu['resumed'] / cpu['from rest']:.2f}")
+
+
+def bench_sweep(machs, workers, grid="G1"):
+    import tempfile
+
+    from flutter_sim.aero.euler.sweep import sweep_roms
+    from flutter_sim.flaps import FLAP_KINDS
+    from flutter_sim.structure import resolve_parameters
+    from flutter_sim.rom import cache_dir as rom_cache_dir
+
+    project_roms = rom_cache_dir()
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as root:
+        os.environ["FLUTTER_CACHE_DIR"] = root   # the workers (spawned) inherit it
+        params = resolve_parameters()
+        times = []
+        for label in ("empty cache", "all cached"):
+            wall = time.perf_counter()
+            outcomes = sweep_roms(params, list(FLAP_KINDS), machs, "euler", {"grid": grid, "progress": False},
+                                  workers=workers, progress=True)
+            times.append(time.perf_counter() - wall)
+            failed = [f"{o.flap} M{o.mach:g}: {o.error}" for o in outcomes if o.status == "failed"]
+            cpu = sum(o.cpu_s for o in outcomes)
+            print(f"Fig. 10 sweep, {len(outcomes)} {grid} ROMs, {workers} workers, {label}: {times[-1]:.0f} s wall "
+                  f"({times[-1] / 60:.1f} min), {cpu:.0f} CPU s in the cases (base flows apart), "
+                  f"{len(failed)} failed{': ' + '; '.join(failed) if failed else ''}", flush=True)
+        print(f"Fig. 10 sweep from an empty cache / 60-minute target = {times[0] / 3600.0:.2f}")
+        equal = compared = 0
+        for name in sorted(os.listdir(os.path.join(root, "rom"))):
+            reference = os.path.join(project_roms, name)
+            if name.endswith(".npz") and os.path.exists(reference):
+                compared += 1
+                with np.load(os.path.join(root, "rom", name)) as new, np.load(reference) as old:
+                    equal += set(new.files) == set(old.files) and all(np.array_equal(new[k], old[k]) for k in new.files)
+        print(f"ROMs equal bit for bit to the project cache's ROM of the same key: {equal} of {compared} "
+              f"(the others had no cached counterpart)")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--grids", nargs="+", default=["G0", "G1", "G2"])
+    parser.add_argument("--grids", nargs="*", default=["G0", "G1", "G2"], help="kernel throughput on these grids (none: --grids alone)")
     parser.add_argument("--multigrid", metavar="GRID")
     parser.add_argument("--training", action="store_true")
+    parser.add_argument("--sweep", action="store_true")
+    parser.add_argument("--sweep-machs", nargs="+", type=float, default=[0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
+    parser.add_argument("--sweep-grid", default="G1", help="grid of the sweep (G0: a quick check of the bench)")
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     for name in args.grids:
         bench_grid(name)
@@ -149,6 +204,8 @@ def main(argv=None):
         bench_multigrid(args.multigrid)
     if args.training:
         bench_training()
+    if args.sweep:
+        bench_sweep(args.sweep_machs, args.workers, args.sweep_grid)
     return 0
 
 
