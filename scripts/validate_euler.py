@@ -293,16 +293,30 @@ def assemble():
         handle.write("\n".join(body))
 
 
+def _read_csv_rows(name):
+    """Rows of a CSV written by `_write_csv` (header dropped), [] if there is none."""
+    path = os.path.join(PARTS, name)
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as handle:
+        return list(csv.reader(handle))[1:]
+
+
 def section_ct5(args):
     """AGARD CT5: NACA 0012 pitching about the quarter chord, Mach 0.755, alpha = 0.016 + 2.51 sin(k s) deg,
-    k = 0.0814 (omega b / U), ALE grid motion; C_l(alpha) and C_m(alpha) loops per grid."""
+    k = 0.0814 (omega b / U), ALE grid motion; C_l(alpha) and C_m(alpha) loops per grid. Rows and loops of
+    grids not in ``--grids`` are kept (``ct5.csv``, ``ct5_loops.csv``), so a fine grid can be added alone."""
+    from flutter_sim.aero.euler.grid import GRID_LEVELS
     from flutter_sim.aero.euler.harmonic import first_harmonic
     from flutter_sim.aero.euler.motion import SEMICHORD, SectionKinematics
     from flutter_sim.aero.euler.source import steady_flow
     from flutter_sim.aero.euler.unsteady import UnsteadyRun
     from flutter_sim.aero.euler import plots
     mach, alpha0, alpha1, k, ds = 0.755, 0.016, 2.51, 0.0814, 0.2
-    rows, loops = [], {}
+    rows = {r[0]: [r[0], *map(float, r[1:])] for r in _read_csv_rows("ct5.csv")}
+    loops = {}
+    for grid, alpha_deg, cl, cm in _read_csv_rows("ct5_loops.csv"):
+        loops.setdefault(grid, []).append([float(alpha_deg), float(cl), float(cm)])
     for grid in args.grids:
         flow, _ = steady_flow(grid, mach, alpha0, coefficient_tolerance=COEFFICIENT_TOLERANCE)
         run = UnsteadyRun(flow, SectionKinematics(-0.5, 0.6, 1), dt=ds * SEMICHORD / mach, mode="ale")
@@ -312,21 +326,28 @@ def section_ct5(args):
         window = 0.5 - 0.5 * np.cos(np.pi * ramp)
         window_rate = np.where(s < period, 0.5 * np.pi / period * np.sin(np.pi * ramp), 0.0)
         amplitude = np.radians(alpha1)
+        start = time.process_time()
         loads = np.array([run.step([0, amplitude * w * np.sin(k * t), 0],
                                    [0, amplitude * (wr * np.sin(k * t) + w * k * np.cos(k * t)), 0]) + run.base_loads
                           for t, w, wr in zip(s, window, window_rate)])
+        cpu = time.process_time() - start
         last = s >= s[-1] - period
         alpha_deg = alpha0 + alpha1 * np.sin(k * s)
-        loops[grid] = (alpha_deg[last], loads[last])
+        loops[grid] = np.column_stack([alpha_deg[last], loads[last, 0], loads[last, 1]]).tolist()
         harmonic = first_harmonic(s, loads[:, :2], k, s[-1] - period) / (-1j * amplitude)
-        rows.append([grid, *(abs(harmonic)), *np.degrees(np.angle(harmonic)), float(np.mean(run.inner_counts))])
-        print(rows[-1], flush=True)
-    _write_csv("ct5.csv", ["grid", "cl_alpha_mag", "cm_alpha_mag", "cl_phase_deg", "cm_phase_deg", "mean_inner"], rows)
+        rows[grid] = [grid, *(abs(harmonic)), *np.degrees(np.angle(harmonic)), float(np.mean(run.inner_counts))]
+        print(f"CT5 {grid}: |C_l_alpha| {rows[grid][1]:.4f}, |C_m_alpha| {rows[grid][2]:.4f}, CPU {cpu:.0f} s", flush=True)
+    order = sorted(rows, key=lambda g: GRID_LEVELS[g], reverse=True)   # coarse to fine
+    _write_csv("ct5.csv", ["grid", "cl_alpha_mag", "cm_alpha_mag", "cl_phase_deg", "cm_phase_deg", "mean_inner"],
+               [rows[g] for g in order])
+    _write_csv("ct5_loops.csv", ["grid", "alpha_deg", "cl", "cm"],
+               [[g, *point] for g in order if g in loops for point in loops[g]])
     plt = plots._pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for grid, (alpha_deg, loads) in loops.items():
-        axes[0].plot(alpha_deg, loads[:, 0], label=grid)
-        axes[1].plot(alpha_deg, loads[:, 1], label=grid)
+    for grid in (g for g in order if g in loops):
+        points = np.array(loops[grid])
+        axes[0].plot(points[:, 0], points[:, 1], label=grid)
+        axes[1].plot(points[:, 0], points[:, 2], label=grid)
     for ax, name in zip(axes, ("C_l", "C_m (c/4)")):
         ax.set_xlabel("alpha [deg]")
         ax.set_ylabel(name)
@@ -336,13 +357,17 @@ def section_ct5(args):
     fig.tight_layout()
     fig.savefig(os.path.join(PARTS, "ct5_loops.png"), dpi=120)
     plt.close(fig)
+    missing_loops = [g for g in order if g not in loops]
     lines = ["## AGARD CT5 (pitch about c/4, Mach 0.755, alpha 0.016 + 2.51 sin deg, k = 0.0814)", "",
-             f"Command: `make validate VALIDATE=\"ct5 --grids {' '.join(args.grids)}\"`. ALE (rigid pitch of the grid), ds = 0.2; "
-             "loops over the last period in `euler/ct5_loops.png`. No experimental table is readable here, so "
+             f"Command: `make validate VALIDATE=\"ct5 --grids {' '.join(order)}\"` (a grid alone adds or replaces "
+             "its row; the others are kept). ALE (rigid pitch of the grid), ds = 0.2; "
+             "loops over the last period in `euler/ct5_loops.png`"
+             + (f" (not for {', '.join(missing_loops)}: computed before the loops were stored)" if missing_loops else "")
+             + ". No experimental table is readable here, so "
              "only the grid convergence is shown. First harmonic per radian of pitch:", "",
              "| grid | abs C_l_alpha | phase | abs C_m_alpha | phase | mean inner iterations |",
              "| --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {r[0]} | {r[1]:.4f} | {r[3]:.1f} | {r[2]:.4f} | {r[4]:.1f} | {r[5]:.1f} |" for r in rows]
+    lines += [f"| {r[0]} | {r[1]:.4f} | {r[3]:.1f} | {r[2]:.4f} | {r[4]:.1f} | {r[5]:.1f} |" for r in (rows[g] for g in order)]
     _fragment("50_ct5", "\n".join(lines))
 
 
