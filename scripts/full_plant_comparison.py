@@ -50,6 +50,12 @@ from flutter_sim.scenario import Scenario, open_loop_flutter, plant_config, plan
 OUT = os.path.join(ROOT, "docs", "validation")
 PARTS = os.path.join(OUT, "full_order")
 CASES = os.path.join(PARTS, "cases")
+# The committed record of the large-amplitude study (CPU hours of full-plant runs): every
+# generation keeps the rows and pitch histories of the cases it does not run itself, so a study
+# can be extended flap by flap on a machine whose case cache is empty.
+LARGE_CSV = os.path.join(PARTS, "large_amplitude.csv")
+LARGE_HISTORIES = os.path.join(PARTS, "large_amplitude_pitch.npz")
+TEXT_FIELDS = ("key", "flap", "controller", "plant", "motion", "grid", "status", "solver", "commit", "verdict")
 LARGE_KICK_DEG_S = 100.0
 # Envelope: max |alpha| per window longer than the flutter period (2 pi / omega_f <= 0.113 s
 # here); classes by the rate of its change from the first window to the last.
@@ -421,6 +427,12 @@ def _speed_range(verdicts):
     return text + (f"; fails from {failed:g}" if failed is not None else " (all run)")
 
 
+def _flaps(records):
+    """The flaps of `records` in `FLAP_KINDS` order."""
+    from flutter_sim.flaps import FLAP_KINDS
+    return [flap for flap in FLAP_KINDS if any(r["flap"] == flap for r in records)]
+
+
 def _large_tables(args, records):
     long_grid = args.long_grid or args.grid
     lines = [f"## Large amplitude: ALE, Mach {args.mach:g}, Euler {args.grid} (long open-loop runs on {long_grid})", "",
@@ -461,7 +473,7 @@ def _large_tables(args, records):
               "| flap | speed ratios run | LQG holds on the full Euler plant (ALE) | on the ROM plant "
               "| LQG verdicts, full plant |",
               "| --- | --- | --- | --- | --- |"]
-    for flap in args.flaps:
+    for flap in _flaps(records):
         closed = {(r["plant"], r["speed_ratio"]): r for r in records
                   if r["flap"] == flap and r["controller"] == "lqg" and r["grid"] == args.grid}
         ratios = sorted({ratio for _, ratio in closed})
@@ -490,6 +502,51 @@ def _large_tables(args, records):
     return lines
 
 
+def _case_identity(record):
+    """A large-amplitude case without its solver tag: (grid, flap, speed ratio, controller, plant, duration)."""
+    return (record["grid"], record["flap"], float(record["speed_ratio"]), record["controller"], record["plant"],
+            float(record["duration_s"]))
+
+
+def _kept_records(computed):
+    """Rows of the committed `LARGE_CSV` whose case this generation did not compute (numbers
+    parsed back; a file of another layout is an InputError), and the pitch histories of
+    `LARGE_HISTORIES` that belong to them ``{key: (time_s, alpha)}``."""
+    if not os.path.exists(LARGE_CSV):
+        return [], {}
+    done = {r["key"] for r in computed} | {_case_identity(r) for r in computed}
+    kept = []
+    with open(LARGE_CSV, newline="") as handle:
+        for row in csv.DictReader(handle):
+            try:
+                record = {name: value if name in TEXT_FIELDS else float(value) for name, value in row.items()}
+                identity = _case_identity(record)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{LARGE_CSV}: not a large-amplitude case table ({type(exc).__name__}: {exc})") from None
+            if record["key"] not in done and identity not in done:
+                kept.append(record)
+    histories = {}
+    if os.path.exists(LARGE_HISTORIES):
+        with np.load(LARGE_HISTORIES) as data:
+            for record in kept:
+                if f"{record['key']}/time_s" in data.files:
+                    histories[record["key"]] = (data[f"{record['key']}/time_s"], data[f"{record['key']}/alpha"])
+    return kept, histories
+
+
+def _write_ledger(records, histories):
+    """`LARGE_CSV` and `LARGE_HISTORIES` (pitch in float32: the plot's resolution) of `records`."""
+    with open(LARGE_CSV, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(records[0]))
+        writer.writeheader()
+        writer.writerows(records)
+    arrays = {}
+    for key, (time_s, alpha) in histories.items():
+        arrays[f"{key}/time_s"] = np.asarray(time_s, np.float32)
+        arrays[f"{key}/alpha"] = np.asarray(alpha, np.float32)
+    np.savez_compressed(LARGE_HISTORIES, **arrays)
+
+
 def _plot_large(args, records, histories, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -499,7 +556,7 @@ def _plot_large(args, records, histories, path):
     fig, axes = plt.subplots(2, 2, figsize=(13, 8))
     axes = axes.ravel()
     for r in records:
-        if r["controller"] == "none" and r["plant"] == "full":
+        if r["controller"] == "none" and r["plant"] == "full" and r["key"] in histories:
             time_s, alpha = histories[r["key"]]
             axes[3].plot(time_s, np.degrees(alpha), lw=0.6,
                          label=f"{r['flap']}, {r['speed_ratio']:g} v*_f, {r['grid']}, {r['simulated_s']:.3g} s")
@@ -512,7 +569,7 @@ def _plot_large(args, records, histories, path):
               (axes[1], "lqg", args.grid, args.duration, f"LQG designed on the ROM ({args.grid}, {args.duration:g} s)"),
               (axes[2], "none", long_grid, args.long_duration, f"open loop ({long_grid}, {args.long_duration:g} s)"))
     for axis, controller, grid, duration, title in panels:
-        for flap in args.flaps:
+        for flap in _flaps(records):
             for plant, style in (("full", "o-"), ("rom", "s--")):
                 rows = sorted((r for r in records if r["flap"] == flap and r["controller"] == controller
                                and r["plant"] == plant and r["grid"] == grid
@@ -559,7 +616,7 @@ def euler_section(argv):
     n_small = 0 if args.skip_small else 4 * len(args.small_ratios)
     lines = ["# Full-order plant: the ROM-designed loop on the Euler solver itself", "",
              "Generated by `nice -n 5 .venv/bin/python scripts/full_plant_comparison.py euler "
-             + " ".join(argv) + "` (cases cached under `docs/validation/full_order/cases/`, not in git: a rerun resumes from them).", ""]
+             + " ".join(argv) + "` (cases cached under `docs/validation/full_order/cases/`, not in git: a rerun resumes from them; the rows and pitch histories of cases not run are kept from the committed `full_order/large_amplitude.csv` and `large_amplitude_pitch.npz`).", ""]
     lines += _mesh_quality() + [""]
     with tqdm(total=n_small + n_large, desc="full-order cases", unit="case") as bar:
         if not args.skip_small:
@@ -569,8 +626,18 @@ def euler_section(argv):
                       "Not rerun by this invocation (`--skip-small`): the last run (G0, Mach 0.5, transpiration) is "
                       "quoted in the README's full-order section and is in this file's git history.", ""]
         records, histories = _large_amplitude(args, bar)
+    kept, kept_histories = _kept_records(records)
+    records, histories = kept + records, {**kept_histories, **histories}
     lines += _large_tables(args, records)
-    missing = [case[0] for case in _large_cases(args) if case[5] == "full" and case[0] not in {r["key"] for r in records}]
+    if kept:
+        lines += ["", f"{len(kept)} of these {len(records)} cases were not run by this generation: their rows come "
+                  f"from the committed `full_order/{os.path.basename(LARGE_CSV)}`, their pitch histories from "
+                  f"`full_order/{os.path.basename(LARGE_HISTORIES)}` where it has them "
+                  f"({sum(r['key'] in kept_histories for r in kept)} of {len(kept)})."]
+    covered = {_case_identity(r) for r in records}
+    missing = [case[0] for case in _large_cases(args) if case[5] == "full"
+               and _case_identity(dict(zip(("grid", "flap", "speed_ratio", "controller", "plant", "duration_s"),
+                                           case[1:]))) not in covered]
     if missing:
         lines += ["", "Asked for by these arguments but not run in this generation (for CPU, or a ratio the speed "
                   "bisection's other cases made unneeded; with --cached-only nor are their ROM-plant twins): "
@@ -578,10 +645,7 @@ def euler_section(argv):
     png = os.path.join(PARTS, "large_amplitude.png")
     _plot_large(args, records, histories, png)
     lines += ["", f"![final pitch envelope against speed](full_order/{os.path.basename(png)})"]
-    with open(os.path.join(PARTS, "large_amplitude.csv"), "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(records[0]))
-        writer.writeheader()
-        writer.writerows(records)
+    _write_ledger(records, histories)
     with open(os.path.join(OUT, "full_order.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
     print("\n".join(lines))

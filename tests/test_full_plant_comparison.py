@@ -54,3 +54,26 @@ def test_the_speed_range_runs_up_to_the_first_failure(comparison):
     assert comparison._speed_range({1.2: "decays"}) == "1.2 (all run)"
     assert comparison._speed_range({1.3: "grows", 1.1: "decays", 1.5: "decays"}) == "1.1; fails from 1.3"
     assert comparison._speed_range({1.3: "stopped at 0.2 s"}) == "none (fails at 1.3)"
+
+
+def test_the_committed_study_keeps_the_cases_a_generation_does_not_run(comparison, tmp_path, monkeypatch):
+    monkeypatch.setattr(comparison, "LARGE_CSV", str(tmp_path / "large.csv"))
+    monkeypatch.setattr(comparison, "LARGE_HISTORIES", str(tmp_path / "pitch.npz"))
+
+    def record(flap, ratio, key_tag):
+        return {"key": f"large_G1_M0.8_{flap}_{ratio:g}_lqg_full_0.5s{key_tag}", "flap": flap, "speed_ratio": ratio,
+                "controller": "lqg", "plant": "full", "grid": "G1", "duration_s": 0.5, "verdict": "decays",
+                "final_envelope_deg": 0.04, "late_rate_per_s": float("nan")}
+
+    old = [record("plain", 1.1, "_mg4"), record("morph4", 1.3, "_mg4")]
+    time_s = 1e-3 * np.arange(500)
+    comparison._write_ledger(old, {old[0]["key"]: (time_s, 0.01 * np.sin(60 * time_s))})
+    # this generation recomputes morph4 at 1.3 under another solver tag: only plain is kept
+    kept, histories = comparison._kept_records([record("morph4", 1.3, "_s1234abcd")])
+    assert [r["key"] for r in kept] == [old[0]["key"]]
+    assert kept[0]["speed_ratio"] == 1.1 and kept[0]["final_envelope_deg"] == 0.04
+    assert math.isnan(kept[0]["late_rate_per_s"])
+    np.testing.assert_allclose(histories[old[0]["key"]][1], 0.01 * np.sin(60 * time_s), atol=1e-8)
+    (tmp_path / "large.csv").write_text("key,flap,speed_ratio\nx,plain,fast\n")
+    with pytest.raises(comparison.InputError, match="not a large-amplitude case table"):
+        comparison._kept_records([])
