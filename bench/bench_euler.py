@@ -139,11 +139,9 @@ def bench_training():
     for label, flap_order in (("from rest", 1), ("resumed", 2)):
         source = EulerSource(-0.4, 0.6, flap_order, 0.5, grid="G1", progress=True)
         motion = training_motion(source.ds)
-        if label == "from rest":   # the first flap computes the shared part itself
-            inputs = np.hstack([motion.displacement, motion.rate])
-            _, prefix = source.shared_prefix_path(inputs[:source._shared_prefix_steps(inputs)])
-            if os.path.exists(prefix):
-                os.unlink(prefix)
+        prefix = source.shared_prefix_file(motion)
+        if label == "from rest" and os.path.exists(prefix):   # the first flap computes the shared part itself
+            os.unlink(prefix)
         wall, start = time.perf_counter(), time.process_time()
         source.simulate(motion)
         wall, cpu[label] = time.perf_counter() - wall, time.process_time() - start

@@ -100,9 +100,10 @@ def test_a_flap_free_prefix_is_shared_between_flaps_bit_for_bit(tmp_path, monkey
     plain_loads = plain.simulate(motion)
     morph = EulerSource(-0.4, 0.5, 3, 0.5, grid="G0", progress=False)   # another flap kind and hinge
     inputs = np.hstack([motion.displacement, motion.rate])
-    key, path = morph.shared_prefix_path(inputs[:20])
-    assert morph._shared_prefix_steps(inputs) == 20 and os.path.exists(path)
-    assert (key, path) == plain.shared_prefix_path(inputs[:20])
+    path = morph.shared_prefix_file(motion)
+    assert morph._shared_prefix_steps(inputs) == 20 and path == morph.shared_prefix_path(inputs[:20])[1]
+    assert path == plain.shared_prefix_file(motion) and os.path.exists(path)
+    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion="ale").shared_prefix_file(motion) is None
     steps.clear()
     resumed = morph.simulate(motion)
     assert len(steps) == 10 and len(morph.last_run.inner_counts) == 30

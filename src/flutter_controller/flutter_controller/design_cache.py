@@ -23,6 +23,7 @@ import zipfile
 import numpy as np
 
 from flutter_sim import rom as rom_module
+from flutter_sim.cache_files import cache_subdir, key_digest, savez_atomically
 from flutter_sim.errors import InputError
 from flutter_sim.plant import MEASURED_OUTPUTS
 
@@ -43,7 +44,7 @@ MATRICES = ("A", "B", "C", "D")
 
 def cache_dir():
     """Directory of cached compensators: ``compensator`` beside the ROM cache directory."""
-    return os.path.join(os.path.dirname(rom_module.cache_dir()), "compensator")
+    return cache_subdir("compensator")
 
 
 @functools.lru_cache(maxsize=1)
@@ -100,7 +101,7 @@ def design_key(name, model, v_star, dt, outputs, options):
 
 def cache_path(key, directory=None):
     """Path of the artifact of `key` (it may not exist yet)."""
-    return os.path.join(directory or cache_dir(), f"compensator-{rom_module.key_digest(key)}.npz")
+    return os.path.join(directory or cache_dir(), f"compensator-{key_digest(key)}.npz")
 
 
 def save(compensator, key, path):
@@ -109,8 +110,7 @@ def save(compensator, key, path):
               "design_speed": compensator.design_speed, "dt": compensator.dt, "info": compensator.info}
     arrays = {f"{form}_{m}": matrix for form in ("continuous", "discrete")
               for m, matrix in zip(MATRICES, getattr(compensator, form))}
-    rom_module.write_atomically(
-        path, lambda stream: np.savez(stream, header=np.array(json.dumps(header, default=_json_value)), **arrays))
+    savez_atomically(path, header=np.array(json.dumps(header, default=_json_value)), **arrays)
 
 
 def load(path, detail=None):

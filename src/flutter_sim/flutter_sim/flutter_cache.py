@@ -17,6 +17,7 @@ import os
 
 
 from . import rom as rom_module
+from .cache_files import cache_subdir, key_digest, write_atomically
 from .errors import InputError
 from .flutter import FlutterResult
 
@@ -29,7 +30,7 @@ FLUTTER_SOURCES = ("aeroelastic.py", "flutter.py", "rom.py", "structure.py")
 
 def cache_dir():
     """Directory of cached flutter points: ``flutter`` beside the ROM cache directory."""
-    return os.path.join(os.path.dirname(rom_module.cache_dir()), "flutter")
+    return cache_subdir("flutter")
 
 
 @functools.lru_cache(maxsize=1)
@@ -60,7 +61,7 @@ def flutter_key(model, speed_range):
 
 def cache_path(key, directory=None):
     """Path of the artifact of `key` (it may not exist yet)."""
-    return os.path.join(directory or cache_dir(), f"flutter-{rom_module.key_digest(key)}.json")
+    return os.path.join(directory or cache_dir(), f"flutter-{key_digest(key)}.json")
 
 
 def _load(path):
@@ -79,7 +80,7 @@ def _load(path):
 
 def _save(key, result, path):
     text = json.dumps({"key": key, "result": None if result is None else result.as_dict()})
-    rom_module.write_atomically(path, lambda stream: stream.write(text.encode()))
+    write_atomically(path, lambda stream: stream.write(text.encode()))
 
 
 def cached_open_loop_flutter(model, speed_range, search, directory=None):

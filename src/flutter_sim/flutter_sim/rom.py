@@ -39,6 +39,7 @@ import numpy as np
 
 from .aero.registry import DEFAULT_SOURCE, make_source
 from .aero.source import Motion
+from .cache_files import cache_subdir, key_digest, savez_atomically
 from .errors import InputError
 
 # Bump whenever the identification algorithm changes (the cache key includes it).
@@ -341,7 +342,7 @@ class AeroROM:
                   "settings": self.settings}
         arrays = {"arma_a": self.arma_a, "arma_b": self.arma_b, "validation_nrmse": self.validation_nrmse,
                   "order_errors": self.order_errors, **{f"record_{k}": v for k, v in self.records.items()}}
-        write_atomically(path, lambda stream: np.savez(stream, header=np.array(json.dumps(header)), **arrays))
+        savez_atomically(path, header=np.array(json.dumps(header)), **arrays)
         return path
 
     @classmethod
@@ -500,22 +501,6 @@ def _cache_settings(source, settings, channel=None):
     return key
 
 
-def key_digest(key):
-    """SHA-256 (hex, 20 characters) of a JSON-ready key: the file name of its cache artifact."""
-    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-
-
-def write_atomically(path, write):
-    """Create ``path`` whole or not at all: ``write(binary_stream)`` into a temporary file beside it,
-    then rename (the one way every cache artifact is written)."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=os.path.splitext(path)[1])
-    with os.fdopen(fd, "wb") as stream:
-        write(stream)
-    os.replace(tmp, path)
-
-
 def rom_identity(rom):
     """What identifies a ROM's numbers (a JSON-ready dict): its cache settings and a SHA-256 of its
     ARMA coefficients (the key of artifacts derived from it: designs, flutter points)."""
@@ -527,10 +512,7 @@ def rom_identity(rom):
 
 def cache_dir():
     """Directory of cached ROM artifacts: ``$FLUTTER_CACHE_DIR/rom`` or ``<repo>/cache/rom``."""
-    root = os.environ.get("FLUTTER_CACHE_DIR")
-    if root is None:
-        root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "cache")
-    return os.path.normpath(os.path.join(root, "rom"))
+    return cache_subdir("rom")
 
 
 def cache_path(source, settings=TrainingSettings(), directory=None, channel=None):

@@ -7,7 +7,7 @@ one), the motion in between by the cubic Hermite interpolant of the end points' 
 `EulerSource.simulate` does: from the cached steady flow, reaching the first sample (at rest)
 in one step's worth of BDF2 steps, so that `step_motion` equals `simulate` on the same motion.
 
-`trial` runs the step from a saved copy of everything `UnsteadyRun.step` changes (the flow
+`trial` runs the step from an `UnsteadyRun.snapshot` (everything its `step` changes: the flow
 state, its time levels and geometry) and restores it; a `commit` to the end point of the last
 trial restores that trial's stepped flow instead of running the step again.
 
@@ -22,8 +22,6 @@ below the loads' own accuracy (each BDF2 step converges its inner iterations by 
 the residual only). With ALE or at large amplitude the Jacobian from rest is an approximation
 (a slower contraction; the plant stops with an error if a step needs more than 20 passes).
 """
-import copy
-
 import numpy as np
 
 from flutter_sim.errors import InputError
@@ -35,27 +33,6 @@ from .vortex import _hermite_substeps
 # Finite-difference step of the load Jacobian in each entry of the end point [xi, d xi/ds]:
 # small against the loop's motions (1e-3 rad and below), large against round-off.
 JACOBIAN_STEP = 1e-5
-
-
-def _saved_run_state(run):
-    """Copies of everything `UnsteadyRun.step` changes (flow state, time levels, geometry)."""
-    names = ("w_n", "w_nm1", "vol_n", "vol_nm1", "swept_prev", "x_prev", "y_prev", "step_index")
-    saved = {name: copy.deepcopy(getattr(run, name)) for name in names}
-    saved["inner_counts"] = list(run.inner_counts)
-    saved["flow"] = {name: copy.deepcopy(value) for name, value in vars(run.flow).items()
-                     if isinstance(value, (np.ndarray, tuple))}
-    return saved
-
-
-def _restore_run_state(run, saved):
-    for name, value in saved.items():
-        if name == "flow":
-            for key, array in value.items():
-                setattr(run.flow, key, copy.deepcopy(array))
-        elif name == "inner_counts":
-            run.inner_counts[:] = value
-        else:
-            setattr(run, name, copy.deepcopy(value))
 
 
 class EulerStepper:
@@ -126,19 +103,19 @@ class EulerStepper:
         """Loads at the end of the step to ``end``; the flow is restored, and the stepped flow
         kept for a `commit` to the same end point (which then costs no second run)."""
         start, end = np.asarray(start, float), np.asarray(end, float)
-        saved = _saved_run_state(self.run)
+        saved = self.run.snapshot()
         try:
             loads = self._advance(start, end)
-            self._last_trial = (start.copy(), end.copy(), _saved_run_state(self.run), loads)
+            self._last_trial = (start.copy(), end.copy(), self.run.snapshot(), loads)
             return loads
         finally:
-            _restore_run_state(self.run, saved)
+            self.run.restore(saved)
 
     def commit(self, start, end):
         start, end = np.asarray(start, float), np.asarray(end, float)
         last, self._last_trial = self._last_trial, None
         if last is not None and np.array_equal(last[0], start) and np.array_equal(last[1], end):
-            _restore_run_state(self.run, last[2])
+            self.run.restore(last[2])
             return last[3]
         return self._advance(start, end)
 

@@ -2,12 +2,12 @@
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import replace
 
 import numpy as np
 
 from flutter_sim.aero.source import Motion, check_motion_step
+from flutter_sim.cache_files import cache_subdir, key_digest, savez_atomically
 from flutter_sim.errors import InputError
 
 from .grid import GRID_LEVELS, make_grid
@@ -25,11 +25,9 @@ RETRIES = 2
 
 
 def cache_dir():
-    """Directory of converged steady base flows: ``$FLUTTER_CACHE_DIR/euler`` or ``<repo>/cache/euler``."""
-    root = os.environ.get("FLUTTER_CACHE_DIR")
-    if root is None:
-        root = os.path.join(os.path.dirname(os.path.abspath(__file__)), *[".."] * 5, "cache")
-    return os.path.normpath(os.path.join(root, "euler"))
+    """Directory of converged steady base flows and shared training prefixes:
+    ``$FLUTTER_CACHE_DIR/euler`` or ``<repo>/cache/euler``."""
+    return cache_subdir("euler")
 
 
 def check_grid_and_mach(grid, mach, mach_range):
@@ -55,8 +53,7 @@ def steady_cache_path(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop
            "coefficient_tolerance": None if coefficient_tolerance is None else list(coefficient_tolerance)}
     if start_from is not None:
         key["start_from"] = start_from.cache_key
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    return key, os.path.join(cache_dir(), f"steady-{digest}.npz")
+    return key, os.path.join(cache_dir(), f"steady-{key_digest(key)}.npz")
 
 
 def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEADY_DROP,
@@ -105,24 +102,10 @@ def steady_flow(grid_name, mach, alpha_deg=0.0, scheme=None, residual_drop=STEAD
                 raise
             scheme = _fallback(scheme)
     if cache:
-        _save_atomically(path, w=flow.w, circulation=flow.circulation, history=history,
+        savez_atomically(path, w=flow.w, circulation=flow.circulation, history=history,
                          key=json.dumps(key, sort_keys=True), scheme_used=json.dumps(flow.scheme.as_dict()))
     flow.cache_key = key
     return flow, history
-
-
-def _save_atomically(path, **arrays):
-    """``np.savez`` to `path` whole or not at all (a temporary file beside it, then a rename)."""
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _fallback(scheme):
@@ -246,16 +229,10 @@ class EulerSource:
         those of the run from rest (tests/test_euler_source.py).
         """
         from tqdm import tqdm
-        # the vortex solver's sub-step interpolation of a sampled motion (one rule for both sources)
-        from flutter_sim.aero.vortex import _hermite_substeps
 
         check_motion_step(self, motion)
         run = UnsteadyRun(self.base_flow(), self.kinematics, self.physical_step(), self.motion, self.dual_time)
-        sub = _hermite_substeps(motion, self.steps_per_sample)   # ((n-1) m + 1, 6)
-        # the first sample is reached from rest in steps_per_sample steps as well
-        lead = np.linspace(0.0, 1.0, self.steps_per_sample + 1)[1:-1, None] * sub[:1]
-        inputs = np.vstack([lead, sub]) if self.steps_per_sample > 1 else sub
-        offset = len(lead) if self.steps_per_sample > 1 else 0
+        inputs, offset = self._step_inputs(motion)
 
         def sample_of(index):
             sample, remainder = divmod(index - offset, self.steps_per_sample)
@@ -281,12 +258,31 @@ class EulerSource:
             if index < shared:
                 prefix_forces.append(run.forces)
                 if index + 1 == shared:
-                    _save_atomically(path, key=json.dumps(key, sort_keys=True), forces=np.array(prefix_forces),
+                    savez_atomically(path, key=json.dumps(key, sort_keys=True), forces=np.array(prefix_forces),
                                      **run.time_levels())
             bar.update()
         bar.close()
         self.last_run = run
         return loads
+
+    def _step_inputs(self, motion):
+        """The BDF2 steps' inputs (rows [xi, d xi/ds]) of a sampled motion, and the step index of
+        its first sample: the first sample is reached from rest in steps_per_sample steps too."""
+        # the vortex solver's sub-step interpolation of a sampled motion (one rule for both sources)
+        from flutter_sim.aero.vortex import _hermite_substeps
+
+        sub = _hermite_substeps(motion, self.steps_per_sample)   # ((n-1) m + 1, 6)
+        if self.steps_per_sample == 1:
+            return sub, 0
+        lead = np.linspace(0.0, 1.0, self.steps_per_sample + 1)[1:-1, None] * sub[:1]
+        return np.vstack([lead, sub]), len(lead)
+
+    def shared_prefix_file(self, motion):
+        """The cache file of `motion`'s flap-free leading part that `simulate` shares between flap
+        kinds (it may not exist yet), or None if the motion has no part worth sharing."""
+        inputs, _ = self._step_inputs(motion)
+        shared = self._shared_prefix_steps(inputs)
+        return self.shared_prefix_path(inputs[:shared])[1] if shared else None
 
     def _shared_prefix_steps(self, inputs):
         """Leading BDF2 steps of `inputs` (rows [xi, d xi/ds]) with the flap exactly at rest, if
@@ -310,8 +306,7 @@ class EulerSource:
         settings = {name: value for name, value in self.settings().items() if name not in ("flap_order", "c")}
         key = {"shared_prefix": settings,
                "inputs": hashlib.sha256(np.ascontiguousarray(prefix_inputs, dtype=float).tobytes()).hexdigest()}
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-        return key, os.path.join(cache_dir(), f"prefix-{digest}.npz")
+        return key, os.path.join(cache_dir(), f"prefix-{key_digest(key)}.npz")
 
     @staticmethod
     def _load_shared_prefix(key, path, steps, run):

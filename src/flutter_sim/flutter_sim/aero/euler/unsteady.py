@@ -26,6 +26,7 @@ The far-field point vortex stays at the steady circulation: the vorticity shed b
 motion remains inside the 100-chord domain over a training record, so the circulation
 around the far-field boundary does not change (Kelvin).
 """
+import copy
 from dataclasses import dataclass, asdict
 
 import numpy as np
@@ -197,7 +198,31 @@ class UnsteadyRun:
         self.forces = self.wall_forces(xi)
         return self.coefficients(self.forces, xi) - self.base_loads
 
-    # ---- resuming on a fixed grid ---------------------------------------------------------
+    # ---- snapshots (in memory) and resuming on a fixed grid (on disk) ---------------------
+    # what `step` changes: the time levels and their volumes, the moved grid (ALE), the counts
+    _STEPPED = ("w_n", "w_nm1", "vol_n", "vol_nm1", "swept_prev", "x_prev", "y_prev", "step_index")
+
+    def snapshot(self):
+        """Copies of everything `step` changes (the above, the inner-iteration counts and the
+        flow's arrays, its moved geometry included), for `restore` in this process; any mode.
+        `time_levels` is the part a fixed-grid run needs to resume elsewhere."""
+        saved = {name: copy.deepcopy(getattr(self, name)) for name in self._STEPPED}
+        saved["inner_counts"] = list(self.inner_counts)
+        saved["flow"] = {name: copy.deepcopy(value) for name, value in vars(self.flow).items()
+                         if isinstance(value, (np.ndarray, tuple))}
+        return saved
+
+    def restore(self, saved):
+        """Return to a `snapshot` of this run (it stays usable: the copies are copied again)."""
+        for name, value in saved.items():
+            if name == "flow":
+                for key, array in value.items():
+                    setattr(self.flow, key, copy.deepcopy(array))
+            elif name == "inner_counts":
+                self.inner_counts[:] = value
+            else:
+                setattr(self, name, copy.deepcopy(value))
+
     def time_levels(self):
         """What the next `step` reads of the past on a fixed grid (transpiration): copies of the
         two time levels, their cell volumes, the step count and the inner-iteration counts."""
