@@ -7,6 +7,7 @@ Sections (each regenerates its own table, CSV and PNG; run through `make validat
 * ``harmonic``: small-amplitude harmonic motion, Euler against ``possio`` (lift and moment);
 * ``linearity``: halving the training amplitude changes the normalized response by < 1 %;
 * ``boundary``: the flutter boundary in the paper's Fig. 10 layout, Euler beside vortex and possio;
+* ``motion``: the Euler-ROM flutter point trained with transpiration against ALE, and why they part;
 * ``grid``: the Euler-ROM flutter speed on G1 vs G2 (vs G3).
 """
 import argparse
@@ -122,11 +123,11 @@ def multisine_response(s, loads, k_values, phases, amplitude, fit_start):
 LEDGER = os.path.join(PARTS, "rom_ledger.json")
 
 
-def _cached_euler_rom(params, flap_kind, mach, grid):
+def _cached_euler_rom(params, flap_kind, mach, grid, motion="transpiration"):
     """(the Euler ROM if it is in the ROM cache now, else None; its cache digest; the settings the
     digest is of). Nothing is trained."""
     from flutter_sim.rom import AeroROM, cache_path, default_training_settings, training_source
-    source = training_source(params, flap_kind, mach, "euler", grid=grid)
+    source = training_source(params, flap_kind, mach, "euler", grid=grid, motion=motion)
     path, key_settings = cache_path(source, default_training_settings(source))
     digest = os.path.basename(path)[len("rom-"):-len(".npz")]
     return (AeroROM.load(path) if os.path.exists(path) else None), digest, key_settings
@@ -155,7 +156,7 @@ def _commit():
         return "unknown"
 
 
-def euler_flutter(params, preset, flap_kind, mach, grid, cpu_s=None):
+def euler_flutter(params, preset, flap_kind, mach, grid, cpu_s=None, motion="transpiration"):
     """The Euler-ROM flutter point of a flap at a Mach number on a grid, or None when the ROM is
     neither cached nor in the ledger under the current settings.
 
@@ -167,7 +168,7 @@ def euler_flutter(params, preset, flap_kind, mach, grid, cpu_s=None):
     from flutter_sim.aeroelastic import AeroelasticModel
     from flutter_sim.analysis import lowest_speed
     from flutter_sim.flutter import FlutterResult, find_flutter
-    rom, digest, key_settings = _cached_euler_rom(params, flap_kind, mach, grid)
+    rom, digest, key_settings = _cached_euler_rom(params, flap_kind, mach, grid, motion)
     ledger = _read_ledger()
     entry = next((e for e in ledger if e["rom_digest"] == digest and e["preset"] == preset), None)
     if rom is not None:
@@ -175,7 +176,8 @@ def euler_flutter(params, preset, flap_kind, mach, grid, cpu_s=None):
         flutter = result.as_dict() if result else None
         unchanged = entry is not None and entry["flutter"] == flutter   # a rerun leaves the file as it is
         previous = entry
-        entry = {"grid": grid, "flap": flap_kind, "mach": float(mach), "preset": preset, "rom_digest": digest,
+        entry = {"grid": grid, **({} if motion == "transpiration" else {"motion": motion}),
+                 "flap": flap_kind, "mach": float(mach), "preset": preset, "rom_digest": digest,
                  "na": int(rom.na), "nb": int(rom.nb), "heldout_nrmse": [float(e) for e in rom.validation_nrmse],
                  "flutter": flutter, "cpu_s": cpu_s if cpu_s is not None else (entry or {}).get("cpu_s"),
                  "commit": entry["commit"] if unchanged else _commit(), "rom_settings": key_settings}
@@ -419,6 +421,116 @@ def boundary(args):
     _fragment("40_boundary", "\n".join(lines))
 
 
+MOTION_HEADER = ["grid", "flap", "mach", "motion", "flutter_speed", "frequency_ratio", "unstable_mode", "na", "nb",
+                 "heldout_nrmse_max", "cpu_s"]
+
+
+def _moving_wall_moment(grid, mach, a, c):
+    """d C_m / d(d(h/b)/ds) of the pressure term a fixed-grid (transpiration) wall leaves out: on the
+    body moving with velocity V, the body-frame base flow u_0 is seen through -rho V . u_0 (in
+    potential theory exactly the difference between the pressure of the moving body and that of
+    the fixed wall with V as its normal velocity; zero on a flat plate, where u_0 . e_y = 0 on the
+    wall), integrated like the loads, per unit plunge rate. Returns [C_l, C_m, C_beta]."""
+    from flutter_sim.aero.euler.motion import SEMICHORD
+    from flutter_sim.aero.euler.source import EulerSource
+    from flutter_sim.aero.euler.unsteady import UnsteadyRun
+    source = EulerSource(a, c, 1, mach, grid=grid, progress=False)
+    run = UnsteadyRun(source.base_flow(), source.kinematics, source.physical_step(), "transpiration", source.dual_time)
+    w = run.flow.w[:, 0]
+    velocity = run.wall_modes[0] * (mach / SEMICHORD)            # (2, ni) at the wall nodes, unit plunge rate
+    vx, vy = (0.5 * (component + np.roll(component, -1)) for component in velocity)
+    dp = -(vx * w[:, 1] + vy * w[:, 2])                          # -rho V . u_0 per wall face
+    xp, yp = np.append(run.xw0, run.xw0[0]), np.append(run.yw0, run.yw0[0])
+    forces = np.array([dp * np.diff(yp), -dp * np.diff(xp), 0.5 * (xp[1:] + xp[:-1]), 0.5 * (yp[1:] + yp[:-1])])
+    return run.coefficients(forces, np.zeros(3))
+
+
+def _plunge_moment_gap(grid, mach):
+    """From the harmonic CSV of `grid`: per k, the plunge moment of transpiration minus ALE per unit
+    plunge rate, (magnitude / k, phase against the displacement [deg]), or {} if a run is missing."""
+    rows = [r for r in _read_csv(f"harmonic_{grid}.csv")
+            if float(r["mach"]) == mach and r["dof"] == "plunge" and r["load"] == "C_m"]
+    by_motion = {}
+    for r in rows:
+        by_motion.setdefault(r["motion"], {})[float(r["k"])] = (
+            float(r["euler_mag"]) * np.exp(1j * math.radians(float(r["euler_phase_deg"]))))
+    if not {"transpiration", "ale"} <= set(by_motion):
+        return {}
+    gap = {}
+    for k, value in sorted(by_motion["transpiration"].items()):
+        if k in by_motion["ale"]:
+            e = value - by_motion["ale"][k]
+            gap[k] = (abs(e) / k, math.degrees(np.angle(e)))
+    return gap
+
+
+def motion_study(args):
+    """The Euler-ROM flutter point trained with transpiration against ALE (the moving grid), and why
+    they part: the plunge moment of transpiration against ALE beside the moving-wall term."""
+    from flutter_sim.rom import get_rom
+    from flutter_sim.structure import resolve_parameters
+    params = resolve_parameters(args.preset)
+    preset = _preset_name(args.preset)
+    rows, points = [], {}
+    for grid in args.grids:
+        for mach in args.machs:
+            for motion in ("transpiration", "ale"):
+                if args.train:
+                    start = time.process_time()
+                    get_rom(params, args.flap, mach, aero="euler", source_options={"grid": grid, "motion": motion})
+                    cpu = time.process_time() - start
+                result, entry = euler_flutter(params, preset, args.flap, mach, grid,
+                                              cpu_s=cpu if args.train and cpu > 1.0 else None, motion=motion)
+                if entry is None:
+                    continue
+                points[grid, mach, motion] = result
+                rows.append([grid, args.flap, mach, motion] + ([result.flutter_speed, result.frequency_ratio,
+                                                                 result.unstable_mode] if result else [None] * 3)
+                            + [entry["na"], entry["nb"], max(entry["heldout_nrmse"]), entry.get("cpu_s")])
+    _write_csv("motion.csv", MOTION_HEADER, rows)
+    lines = ["## Transpiration against ALE: the Euler-ROM flutter point", "",
+             f"Command: `make validate-rom VALIDATE_ROM=\"motion --grids {' '.join(args.grids)} --machs "
+             f"{' '.join(f'{m:g}' for m in args.machs)} --train\"` (without `--train` it uses the cached ROMs and the "
+             "ledger only). The same 3211 training and held-out multisine, the ROM trained once on the fixed grid "
+             "with the motion as wall transpiration (the default) and once on the grid moved with it (ALE: rigid pitch "
+             f"and plunge, the flap deformation), {args.flap} flap, default preset.", "",
+             "| grid | Mach | v*_f transpiration | v*_f ALE | ALE / transpiration - 1 | w_f/w_a transpiration | w_f/w_a ALE "
+             "| mode | held-out NRMSE (max) transpiration / ALE | training CPU [s] ALE |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    by_key = {(r[0], r[2], r[3]): r for r in rows}
+    for grid in args.grids:
+        for mach in args.machs:
+            t, ale = points.get((grid, mach, "transpiration")), points.get((grid, mach, "ale"))
+            if t is None or ale is None:
+                continue
+            rt, ra = by_key[grid, mach, "transpiration"], by_key[grid, mach, "ale"]
+            modes = t.unstable_mode if t.unstable_mode == ale.unstable_mode else f"{t.unstable_mode} / {ale.unstable_mode}"
+            cpu = "-" if ra[10] is None else f"{ra[10]:.0f}"
+            lines.append(f"| {grid} | {mach:g} | {t.flutter_speed:.4f} | {ale.flutter_speed:.4f} | "
+                         f"{100 * (ale.flutter_speed / t.flutter_speed - 1):+.2f} % | {t.frequency_ratio:.3f} | "
+                         f"{ale.frequency_ratio:.3f} | {modes} | {100 * rt[9]:.2f} / {100 * ra[9]:.2f} % | {cpu} |")
+    lines += ["", "Why they part. The fixed wall with the motion's velocity V as its normal velocity leaves out a "
+              "first-order pressure term of the moving body: in potential theory the body's pressure is the fixed "
+              "wall's plus rho V . u_0, with u_0 the base flow along the wall (body frame). On a flat plate u_0 is "
+              "along the plate and the term is zero for plunge; on the 12 % thick section the flow rises over the "
+              "front and falls behind it, so for plunge it is a couple with almost no lift, proportional to the "
+              "plunge rate at every k. Measured (harmonic section, transpiration minus ALE, plunge moment about the "
+              "elastic axis per unit d(h/b)/ds) beside that term evaluated on the base flow:", "",
+              "| grid | Mach | k: gap / k (phase vs displacement) | moving-wall term d C_m / d(d(h/b)/ds) (and d C_l) |",
+              "| --- | --- | --- | --- |"]
+    for grid in sorted({g for g in args.grids} | {"G0"}):
+        for mach in (0.3, 0.5):
+            gap = _plunge_moment_gap(grid, mach)
+            if not gap:
+                continue
+            term = _moving_wall_moment(grid, mach, params.a, params.hinge_c)
+            cells = ", ".join(f"{k:g}: {g:.4f} ({phase:+.1f} deg)" for k, (g, phase) in gap.items())
+            lines.append(f"| {grid} | {mach:g} | {cells} | {term[1]:+.4f} ({term[0]:+.4f}) |")
+    lines += ["", "A gap at -90 deg is a moment against the plunge rate (the displacement's phase is 0); the "
+              "term's sign is per unit rate, so -0.14 there reads as 0.14 at -90 deg. CSV: `euler_rom/motion.csv`."]
+    _fragment("45_motion", "\n".join(lines))
+
+
 GRID_CELLS = {"G0": 80 * 32, "G1": 160 * 64, "G2": 320 * 128, "G3": 640 * 256}
 
 
@@ -552,6 +664,13 @@ def main(argv=None):
     bound.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     bound.add_argument("--preset", default=None)
     bound.set_defaults(run=boundary)
+    mot = sub.add_parser("motion", help="Euler-ROM flutter point, transpiration against ALE training")
+    mot.add_argument("--grids", nargs="+", default=["G0", "G1"])
+    mot.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.8, 0.85])
+    mot.add_argument("--flap", default="plain")
+    mot.add_argument("--preset", default=None)
+    mot.add_argument("--train", action="store_true", help="train the ROMs not cached")
+    mot.set_defaults(run=motion_study)
     grid = sub.add_parser("grid", help="Euler-ROM flutter speed over grids (cached ROMs)")
     grid.add_argument("--grids", nargs="+", default=["G0", "G1", "G2", "G3"])
     grid.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.85])
