@@ -54,6 +54,7 @@ def richardson(values, ratio=2.0):
 STEADY_CASES = ((0.5, 1.25), (0.8, 0.0))
 # converged when C_l, C_d, C_m change by less than this over 500 iterations
 COEFFICIENT_TOLERANCE = (2e-5, 2e-6, 2e-6)
+CT5_CHECKPOINT_STEPS = 20   # physical steps between checkpoints of a CT5 run (G3: about 3 CPU minutes)
 STEADY_HEADER = ["mach", "alpha_deg", "grid", "cells", "cl", "cd", "cm_c4", "residual_drop", "iterations", "cpu_s",
                  "iteration"]
 
@@ -305,13 +306,17 @@ def _read_csv_rows(name):
 def section_ct5(args):
     """AGARD CT5: NACA 0012 pitching about the quarter chord, Mach 0.755, alpha = 0.016 + 2.51 sin(k s) deg,
     k = 0.0814 (omega b / U), ALE grid motion; C_l(alpha) and C_m(alpha) loops per grid. Rows and loops of
-    grids not in ``--grids`` are kept (``ct5.csv``, ``ct5_loops.csv``), so a fine grid can be added alone."""
+    grids not in ``--grids`` are kept (``ct5.csv``, ``ct5_loops.csv``), so a fine grid can be added alone;
+    a run interrupted goes on from its last checkpoint (``cache/euler/ct5-<grid>-*.npz``) when rerun."""
     from flutter_sim.aero.euler.grid import GRID_LEVELS
     from flutter_sim.aero.euler.harmonic import first_harmonic
     from flutter_sim.aero.euler.motion import SEMICHORD, SectionKinematics
     from flutter_sim.aero.euler.source import steady_flow
     from flutter_sim.aero.euler.unsteady import UnsteadyRun
     from flutter_sim.aero.euler import plots
+    from flutter_sim.aero.euler.source import ALE_MESH_VERSION, SOLVER_VERSION, cache_dir as euler_cache_dir
+    from flutter_sim.cache_files import key_digest
+    from tqdm import tqdm
     mach, alpha0, alpha1, k, ds = 0.755, 0.016, 2.51, 0.0814, 0.2
     rows = {r[0]: [r[0], *map(float, r[1:])] for r in _read_csv_rows("ct5.csv")}
     loops = {}
@@ -326,11 +331,27 @@ def section_ct5(args):
         window = 0.5 - 0.5 * np.cos(np.pi * ramp)
         window_rate = np.where(s < period, 0.5 * np.pi / period * np.sin(np.pi * ramp), 0.0)
         amplitude = np.radians(alpha1)
+        # a G3 run takes about three CPU hours: it keeps a checkpoint, and a rerun goes on from it
+        key = json.dumps({"ct5": [grid, mach, alpha0, alpha1, k, ds], "steady": flow.cache_key,
+                          "scheme": flow.scheme.as_dict(), "dual_time": run.settings.as_dict(),
+                          "version": SOLVER_VERSION, "ale_mesh": ALE_MESH_VERSION}, sort_keys=True)
+        checkpoint = os.path.join(euler_cache_dir(), f"ct5-{grid}-{key_digest(key)}.npz")
+        saved = run.load_checkpoint(checkpoint, key)
+        loads = [] if saved is None else list(saved["loads"])
+        cpu = 0.0 if saved is None else float(saved["cpu_s"])
         start = time.process_time()
-        loads = np.array([run.step([0, amplitude * w * np.sin(k * t), 0],
-                                   [0, amplitude * (wr * np.sin(k * t) + w * k * np.cos(k * t)), 0]) + run.base_loads
-                          for t, w, wr in zip(s, window, window_rate)])
-        cpu = time.process_time() - start
+        for index in tqdm(range(len(loads), len(s)), desc=f"CT5 {grid}", unit="step", initial=len(loads),
+                          total=len(s)):
+            t, w, wr = s[index], window[index], window_rate[index]
+            loads.append(run.step([0, amplitude * w * np.sin(k * t), 0],
+                                  [0, amplitude * (wr * np.sin(k * t) + w * k * np.cos(k * t)), 0]) + run.base_loads)
+            if (index + 1) % CT5_CHECKPOINT_STEPS == 0 and index + 1 < len(s):
+                run.save_checkpoint(checkpoint, key, loads=np.array(loads),
+                                    cpu_s=cpu + time.process_time() - start)
+        loads = np.array(loads)
+        cpu += time.process_time() - start
+        if os.path.exists(checkpoint):
+            os.unlink(checkpoint)
         last = s >= s[-1] - period
         alpha_deg = alpha0 + alpha1 * np.sin(k * s)
         loops[grid] = np.column_stack([alpha_deg[last], loads[last, 0], loads[last, 1]]).tolist()
@@ -536,7 +557,13 @@ def main(argv=None):
     for name in args.sections:
         if name not in SECTIONS:
             parser.error(f"unknown section {name!r}")
-        SECTIONS[name](args)
+    for name in args.sections:
+        try:
+            SECTIONS[name](args)
+        except KeyboardInterrupt:
+            print(f"validate_euler.py: interrupted in section {name}; the sections done are written, and a "
+                  "rerun of ct5 goes on from its checkpoint", file=sys.stderr)
+            return 130
         assemble()
     return 0
 

@@ -111,3 +111,32 @@ def test_training_amplitudes_stay_linear_at_mach_08():
         normalized.append(np.array(rows) / amplitude)
     change = np.abs(normalized[0] - normalized[1]).max(axis=0) / np.abs(normalized[1]).max(axis=0)
     assert np.all(change < 0.01)
+
+
+@pytest.mark.parametrize("mode", ["ale", "transpiration"])
+def test_a_run_resumed_from_a_checkpoint_goes_on_bit_for_bit(tmp_path, mode):
+    """Eight steps of a pitch-and-flap motion in one run, against four, a checkpoint on disk, and
+    four more in a new run of a new flow (another process's view): the same loads to the last bit."""
+    base = EulerFlow(make_grid("G0"), 0.5, 0.0)
+    base.solve_steady(max_iterations=300)
+    kinematics = SectionKinematics(-0.4, 0.6, 3)
+    steps = [([0.0, 2e-3 * n, 1e-3 * n], [0.0, 2e-3, 1e-3]) for n in range(1, 9)]
+
+    def new_run():
+        flow = EulerFlow(make_grid("G0"), 0.5, 0.0)
+        flow.w = base.w.copy()
+        return UnsteadyRun(flow, kinematics, dt=0.1, mode=mode)
+
+    straight = new_run()
+    expected = np.array([straight.step(xi, rate) for xi, rate in steps])
+    first = new_run()
+    head = np.array([first.step(xi, rate) for xi, rate in steps[:4]])
+    path = str(tmp_path / "run.npz")
+    first.save_checkpoint(path, "pitch-and-flap", loads=head)
+    second = new_run()
+    assert second.load_checkpoint(path, "another run") is None and second.step_index == 0
+    extra = second.load_checkpoint(path, "pitch-and-flap")
+    np.testing.assert_array_equal(extra["loads"], expected[:4])
+    tail = np.array([second.step(xi, rate) for xi, rate in steps[4:]])
+    np.testing.assert_array_equal(tail, expected[4:])
+    assert second.inner_counts == straight.inner_counts

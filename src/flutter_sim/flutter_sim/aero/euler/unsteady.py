@@ -27,6 +27,7 @@ motion remains inside the 100-chord domain over a training record, so the circul
 around the far-field boundary does not change (Kelvin).
 """
 import copy
+import os
 from dataclasses import dataclass, asdict
 
 import numpy as np
@@ -222,6 +223,56 @@ class UnsteadyRun:
                 self.inner_counts[:] = value
             else:
                 setattr(self, name, copy.deepcopy(value))
+
+    def save_checkpoint(self, path, key, **extra):
+        """Write a `snapshot` (any mode) to the .npz file `path`, whole or not at all, under `key`
+        (a string naming what the run is: `load_checkpoint` refuses another), with `extra` arrays
+        (e.g. the loads so far) beside it: a long run can stop and go on in another process."""
+        from flutter_sim.cache_files import savez_atomically
+
+        arrays = {"checkpoint_key": np.array(key)}
+        for name, value in self.snapshot().items():
+            items = value.items() if name == "flow" else [("", value)]
+            for inner, item in items:
+                stem = f"{name}/{inner}" if inner else name
+                if isinstance(item, tuple):
+                    arrays.update({f"{stem}/tuple{i}": np.asarray(part) for i, part in enumerate(item)})
+                elif item is not None:
+                    arrays[stem] = np.asarray(item)
+        savez_atomically(path, **arrays, **{f"extra/{name}": np.asarray(v) for name, v in extra.items()})
+
+    def load_checkpoint(self, path, key):
+        """Restore a `save_checkpoint` of a run of the same grid and settings (`key` equal);
+        returns its extra arrays, or None if `path` does not exist or holds another run (the
+        run is then left as it was)."""
+        if not os.path.exists(path):
+            return None
+        try:
+            with np.load(path) as data:
+                if str(data["checkpoint_key"]) != key:
+                    return None
+                arrays = {name: data[name] for name in data.files}
+        except (OSError, ValueError, KeyError):
+            return None
+        saved = {"flow": {}}
+        for stem, array in arrays.items():
+            parts = stem.split("/")
+            if parts[0] in ("checkpoint_key", "extra"):
+                continue
+            target, name = (saved["flow"], parts[1]) if parts[0] == "flow" else (saved, parts[0])
+            if parts[-1].startswith("tuple"):
+                target.setdefault(name, {})[int(parts[-1][5:])] = array
+            else:
+                target[name] = array
+        for target in (saved, saved["flow"]):
+            for name, value in target.items():
+                if isinstance(value, dict) and name != "flow":
+                    target[name] = tuple(value[i] for i in range(len(value)))
+        saved.setdefault("swept_prev", None)
+        saved["step_index"] = int(saved["step_index"])
+        saved["inner_counts"] = [int(n) for n in saved["inner_counts"]]
+        self.restore(saved)
+        return {stem[len("extra/"):]: array for stem, array in arrays.items() if stem.startswith("extra/")}
 
     def time_levels(self):
         """What the next `step` reads of the past on a fixed grid (transpiration): copies of the
