@@ -13,6 +13,7 @@ Sections (each regenerates its own table, CSV and PNG; run through `make validat
 import argparse
 import csv
 import functools
+import itertools
 import json
 import math
 import os
@@ -472,43 +473,40 @@ def motion_study(args):
     params = resolve_parameters(args.preset)
     preset = _preset_name(args.preset)
     rows, points = [], {}
-    for grid in args.grids:
-        for mach in args.machs:
-            for motion in ("transpiration", "ale"):
-                if args.train:
-                    start = time.process_time()
-                    get_rom(params, args.flap, mach, aero="euler", source_options={"grid": grid, "motion": motion})
-                    cpu = time.process_time() - start
-                result, entry = euler_flutter(params, preset, args.flap, mach, grid,
-                                              cpu_s=cpu if args.train and cpu > 1.0 else None, motion=motion)
-                if entry is None:
-                    continue
-                points[grid, mach, motion] = result
-                rows.append([grid, args.flap, mach, motion] + ([result.flutter_speed, result.frequency_ratio,
-                                                                 result.unstable_mode] if result else [None] * 3)
-                            + [entry["na"], entry["nb"], max(entry["heldout_nrmse"]), entry.get("cpu_s")])
+    for flap, grid, mach, motion in itertools.product(args.flaps, args.grids, args.machs, ("transpiration", "ale")):
+        if args.train:
+            start = time.process_time()
+            get_rom(params, flap, mach, aero="euler", source_options={"grid": grid, "motion": motion})
+            cpu = time.process_time() - start
+        result, entry = euler_flutter(params, preset, flap, mach, grid,
+                                      cpu_s=cpu if args.train and cpu > 1.0 else None, motion=motion)
+        if entry is None:
+            continue
+        points[flap, grid, mach, motion] = result
+        rows.append([grid, flap, mach, motion] + ([result.flutter_speed, result.frequency_ratio,
+                                                         result.unstable_mode] if result else [None] * 3)
+                    + [entry["na"], entry["nb"], max(entry["heldout_nrmse"]), entry.get("cpu_s")])
     _write_csv("motion.csv", MOTION_HEADER, rows)
     lines = ["## Transpiration against ALE: the Euler-ROM flutter point", "",
              f"Command: `make validate-rom VALIDATE_ROM=\"motion --grids {' '.join(args.grids)} --machs "
-             f"{' '.join(f'{m:g}' for m in args.machs)} --train\"` (without `--train` it uses the cached ROMs and the "
+             f"{' '.join(f'{m:g}' for m in args.machs)} --flaps {' '.join(args.flaps)} --train\"` (without `--train` it uses the cached ROMs and the "
              "ledger only). The same 3211 training and held-out multisine, the ROM trained once on the fixed grid "
              "with the motion as wall transpiration (the default) and once on the grid moved with it (ALE: rigid pitch "
-             f"and plunge, the flap deformation), {args.flap} flap, default preset.", "",
-             "| grid | Mach | v*_f transpiration | v*_f ALE | ALE / transpiration - 1 | w_f/w_a transpiration | w_f/w_a ALE "
+             "and plunge, the flap deformation), default preset.", "",
+             "| flap | grid | Mach | v*_f transpiration | v*_f ALE | ALE / transpiration - 1 | w_f/w_a transpiration | w_f/w_a ALE "
              "| mode | held-out NRMSE (max) transpiration / ALE | training CPU [s] ALE |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    by_key = {(r[0], r[2], r[3]): r for r in rows}
-    for grid in args.grids:
-        for mach in args.machs:
-            t, ale = points.get((grid, mach, "transpiration")), points.get((grid, mach, "ale"))
-            if t is None or ale is None:
-                continue
-            rt, ra = by_key[grid, mach, "transpiration"], by_key[grid, mach, "ale"]
-            modes = t.unstable_mode if t.unstable_mode == ale.unstable_mode else f"{t.unstable_mode} / {ale.unstable_mode}"
-            cpu = "-" if ra[10] is None else f"{ra[10]:.0f}"
-            lines.append(f"| {grid} | {mach:g} | {t.flutter_speed:.4f} | {ale.flutter_speed:.4f} | "
-                         f"{100 * (ale.flutter_speed / t.flutter_speed - 1):+.2f} % | {t.frequency_ratio:.3f} | "
-                         f"{ale.frequency_ratio:.3f} | {modes} | {100 * rt[9]:.2f} / {100 * ra[9]:.2f} % | {cpu} |")
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    by_key = {(r[1], r[0], r[2], r[3]): r for r in rows}
+    for flap, grid, mach in itertools.product(args.flaps, args.grids, args.machs):
+        t, ale = points.get((flap, grid, mach, "transpiration")), points.get((flap, grid, mach, "ale"))
+        if t is None or ale is None:
+            continue
+        rt, ra = by_key[flap, grid, mach, "transpiration"], by_key[flap, grid, mach, "ale"]
+        modes = t.unstable_mode if t.unstable_mode == ale.unstable_mode else f"{t.unstable_mode} / {ale.unstable_mode}"
+        cpu = "-" if ra[10] is None else f"{ra[10]:.0f}"
+        lines.append(f"| {flap} | {grid} | {mach:g} | {t.flutter_speed:.4f} | {ale.flutter_speed:.4f} | "
+                     f"{100 * (ale.flutter_speed / t.flutter_speed - 1):+.2f} % | {t.frequency_ratio:.3f} | "
+                     f"{ale.frequency_ratio:.3f} | {modes} | {100 * rt[9]:.2f} / {100 * ra[9]:.2f} % | {cpu} |")
     lines += ["", "Why they part. The fixed wall with the motion's velocity V as its normal velocity leaves out a "
               "first-order pressure term of the moving body: in potential theory the body's pressure is the fixed "
               "wall's plus rho V . u_0, with u_0 the base flow along the wall (body frame). On a flat plate u_0 is "
@@ -667,7 +665,7 @@ def main(argv=None):
     mot = sub.add_parser("motion", help="Euler-ROM flutter point, transpiration against ALE training")
     mot.add_argument("--grids", nargs="+", default=["G0", "G1"])
     mot.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.8, 0.85])
-    mot.add_argument("--flap", default="plain")
+    mot.add_argument("--flaps", nargs="+", default=["plain"])
     mot.add_argument("--preset", default=None)
     mot.add_argument("--train", action="store_true", help="train the ROMs not cached")
     mot.set_defaults(run=motion_study)
