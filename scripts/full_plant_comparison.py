@@ -560,6 +560,11 @@ def _plot_large(args, records, histories, path):
             time_s, alpha = histories[r["key"]]
             axes[3].plot(time_s, np.degrees(alpha), lw=0.6,
                          label=f"{r['flap']}, {r['speed_ratio']:g} v*_f, {r['grid']}, {r['simulated_s']:.3g} s")
+    without = sum(r["controller"] == "none" and r["plant"] == "full" and r["key"] not in histories for r in records)
+    if without:
+        axes[3].text(0.5, 0.5, f"{without} open-loop full-plant run(s) without a kept pitch history\n"
+                     "(computed before the study kept them: see this figure's git history)",
+                     transform=axes[3].transAxes, ha="center", va="center", fontsize=8)
     axes[3].set_title("open loop, full Euler plant (ALE): alpha(t)")
     axes[3].set_xlabel("t [s]")
     axes[3].set_ylabel("alpha [deg]")
