@@ -23,7 +23,7 @@ from flutter_sim.errors import InputError
 from flutter_sim.full_plant import FullOrderPlant, aerodynamic_step
 from flutter_sim.rom import training_source
 from flutter_sim.scenario import (Scenario, open_loop_flutter, plant_config, plant_speed, scenario_model,
-                                  scenario_parameters)
+                                  scenario_parameters, source_options)
 
 from test_graph import trajectory, read_bag
 
@@ -164,3 +164,14 @@ def test_aero_grid_is_for_the_euler_source_only():
         Scenario(aero_grid="G0")
     with pytest.raises(InputError, match="unknown grid 'G9'"):
         Scenario(aero="euler", mach=0.5, aero_grid="G9")
+
+
+def test_aero_motion_is_for_the_euler_source_only_and_reaches_the_source():
+    with pytest.raises(InputError, match="aero_motion applies to the euler source only"):
+        Scenario(aero_motion="ale")
+    with pytest.raises(InputError, match="unknown motion mode 'rigid'"):
+        Scenario(aero="euler", mach=0.5, aero_motion="rigid")
+    scenario = Scenario(aero="euler", mach=0.5, aero_grid="G0", aero_motion="ale")
+    assert source_options(scenario) == {"grid": "G0", "motion": "ale"}
+    assert source_options(Scenario(aero="euler", mach=0.5)) == {}
+    assert Scenario.from_mapping({"aero": "euler", "mach": 0.5, "aero_motion": "ale"}, "test").aero_motion == "ale"

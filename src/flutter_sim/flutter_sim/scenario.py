@@ -15,6 +15,8 @@ Mapping form (YAML or CLI), all keys optional::
     aero: vortex              # training source of the ROM (flutter_sim.aero.registry): vortex | possio
     plant: rom                # rom: structure + the source's ROM; full: structure + the source itself
     aero_grid: null           # CFD grid of the euler source (G0 test grid .. G3; null: its default, G1)
+    aero_motion: null         # euler only: transpiration (null: the default; the motion as wall velocity
+                              # on the fixed grid) or ale (the grid moves with the motion, as in the paper)
     speed_ratio: 1.05         # v* / v*_f(open loop); or speed: 0.5 (v*), not both
     dt_s: 0.001
     process_noise: 0.0        # intensity of white disturbance load coefficients [C_l, C_m, C_beta]
@@ -85,6 +87,7 @@ class Scenario:
     aero: str = DEFAULT_SOURCE
     plant: str = DEFAULT_PLANT_KIND
     aero_grid: Optional[str] = None
+    aero_motion: Optional[str] = None
     speed: Optional[float] = None
     speed_ratio: Optional[float] = None
     dt_s: float = 1e-3
@@ -132,6 +135,13 @@ class Scenario:
             if self.aero_grid not in GRID_LEVELS:
                 raise InputError(f"scenario.aero_grid: unknown grid {self.aero_grid!r}; "
                                  f"known: {', '.join(GRID_LEVELS)}")
+        if self.aero_motion is not None:
+            if self.aero != "euler":
+                raise InputError(f"scenario.aero_motion applies to the euler source only (aero is {self.aero!r})")
+            from .aero.euler.motion import MOTION_MODES
+            if self.aero_motion not in MOTION_MODES:
+                raise InputError(f"scenario.aero_motion: unknown motion mode {self.aero_motion!r}; "
+                                 f"known: {', '.join(MOTION_MODES)}")
         if self.plant not in PLANT_KINDS:
             raise InputError(f"scenario.plant must be one of {', '.join(PLANT_KINDS)}, got {self.plant!r}")
         if self.plant == "full":
@@ -291,24 +301,31 @@ def scenario_parameters(scenario):
     return structure.resolve_parameters(preset=scenario.preset, params_file=scenario.params_file)
 
 
+def _source_options(grid, motion):
+    options = {"grid": grid, "motion": motion}
+    return {name: value for name, value in options.items() if value is not None}
+
+
 def source_options(scenario):
-    """Options of the scenario's aerodynamic source (``for_section`` keywords): its CFD grid."""
-    return {} if scenario.aero_grid is None else {"grid": scenario.aero_grid}
+    """Options of the scenario's aerodynamic source (``for_section`` keywords): its CFD grid and
+    motion mode, where given."""
+    return _source_options(scenario.aero_grid, scenario.aero_motion)
 
 
 @functools.lru_cache(maxsize=16)
-def _model(params, flap, mach, aero, grid=None):
-    return build_model(params, flap, mach, aero, source_options=None if grid is None else {"grid": grid})
+def _model(params, flap, mach, aero, grid=None, motion=None):
+    return build_model(params, flap, mach, aero, source_options=_source_options(grid, motion) or None)
 
 
 def scenario_model(scenario):
     """The coupled aeroelastic model of the scenario's section, flap, Mach and source (cached)."""
-    return _model(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero, scenario.aero_grid)
+    return _model(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero, scenario.aero_grid,
+                  scenario.aero_motion)
 
 
 @functools.lru_cache(maxsize=16)
-def _open_loop_flutter(params, flap, mach, aero, grid=None):
-    model = _model(params, flap, mach, aero, grid)
+def _open_loop_flutter(params, flap, mach, aero, grid=None, motion=None):
+    model = _model(params, flap, mach, aero, grid, motion)
     try:
         result = cached_open_loop_flutter(
             model, OPEN_LOOP_SPEED_RANGE,
@@ -325,7 +342,7 @@ def _open_loop_flutter(params, flap, mach, aero, grid=None):
 def open_loop_flutter(scenario):
     """Open-loop `flutter.FlutterResult` of the scenario's model (cached per section/flap/Mach)."""
     return _open_loop_flutter(scenario_parameters(scenario), scenario.flap, scenario.mach, scenario.aero,
-                              scenario.aero_grid)
+                              scenario.aero_grid, scenario.aero_motion)
 
 
 def plant_speed(scenario):

@@ -78,7 +78,7 @@ def resolve_run(args):
     from ..launcher import graph_parameters, load_config
 
     config = load_config(args.config) if args.config else {}
-    overrides = {"flap": args.flap, "aero": args.aero, "plant": args.plant, "aero_grid": args.aero_grid, "mach": args.mach, "controller": args.controller, "duration_s": args.duration,
+    overrides = {"flap": args.flap, "aero": args.aero, "plant": args.plant, "aero_grid": args.aero_grid, "aero_motion": args.aero_motion, "mach": args.mach, "controller": args.controller, "duration_s": args.duration,
                  "mode": args.mode, "seed": args.seed, "step_timeout_s": args.step_timeout}
     if args.speed is not None or args.speed_ratio is not None:
         overrides.update(speed=args.speed, speed_ratio=args.speed_ratio)

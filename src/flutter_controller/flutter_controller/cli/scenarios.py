@@ -88,7 +88,7 @@ def run(args):
     for section in config.values():
         for key in ("flap", "controller", "speed", "speed_ratio"):  # the matrix sets these
             section.pop(key, None)
-    overrides = {"aero": args.aero, "plant": args.plant, "aero_grid": args.aero_grid, "speed_ratio": args.speed_ratio, "duration_s": args.duration, "seed": args.seed,
+    overrides = {"aero": args.aero, "plant": args.plant, "aero_grid": args.aero_grid, "aero_motion": args.aero_motion, "speed_ratio": args.speed_ratio, "duration_s": args.duration, "seed": args.seed,
                  "mode": "lockstep"}
     base, plant, controller, recorder = graph_parameters(config, overrides, source=args.config or "scenarios")
     base = base.quiet() if args.quiet_plant else base

@@ -20,7 +20,7 @@ from .design import add_scenario_source_arguments
 
 # option dest -> scenario key
 _OPTION_KEYS = {
-    "preset": "preset", "params": "params_file", "flap": "flap", "mach": "mach", "aero": "aero", "plant": "plant", "aero_grid": "aero_grid", "speed": "speed",
+    "preset": "preset", "params": "params_file", "flap": "flap", "mach": "mach", "aero": "aero", "plant": "plant", "aero_grid": "aero_grid", "aero_motion": "aero_motion", "speed": "speed",
     "speed_ratio": "speed_ratio", "dt": "dt_s", "duration": "duration_s", "pitch_rate": "pitch_rate_deg_s",
     "perturbation_time": "perturbation_time_s", "process_noise": "process_noise",
     "measurement_noise": "measurement_noise", "seed": "seed", "flap_limit": "flap_angle_limit_deg",

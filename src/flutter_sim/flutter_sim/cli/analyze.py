@@ -15,14 +15,18 @@ def add_aero_argument(parser, default=DEFAULT_SOURCE):
 
 
 def add_plant_argument(parser):
-    """``--plant rom|full`` and ``--aero-grid``: the plant of a time simulation (scenario keys
-    ``plant``, ``aero_grid``)."""
+    """``--plant rom|full``, ``--aero-grid`` and ``--aero-motion``: the plant of a time simulation
+    (scenario keys ``plant``, ``aero_grid``, ``aero_motion``)."""
     parser.add_argument("--plant", choices=("rom", "full"),
                         help="rom: the structure with the source's ROM (default); full: the structure "
                              "coupled step by step to the source itself (vortex, euler)")
     parser.add_argument("--aero-grid", metavar="G0|G1|G2|G3",
                         help="CFD grid of the euler source, for its ROM and its full-order plant "
                              "(default G1; G0: the 2,560-cell test grid)")
+    parser.add_argument("--aero-motion", choices=("transpiration", "ale"),
+                        help="motion of the euler source, for its ROM and its full-order plant: transpiration "
+                             "(default: the motion as wall velocity on the fixed grid) or ale (the grid moves "
+                             "with the motion, as the paper's CFD; about the same cost)")
 
 
 def add_arguments(parser):
