@@ -474,12 +474,12 @@ def motion_study(args):
     preset = _preset_name(args.preset)
     rows, points = [], {}
     for flap, grid, mach, motion in itertools.product(args.flaps, args.grids, args.machs, ("transpiration", "ale")):
-        if args.train:
+        result, entry = euler_flutter(params, preset, flap, mach, grid, motion=motion)
+        if entry is None and args.train:   # neither cached nor in the ledger
             start = time.process_time()
             get_rom(params, flap, mach, aero="euler", source_options={"grid": grid, "motion": motion})
-            cpu = time.process_time() - start
-        result, entry = euler_flutter(params, preset, flap, mach, grid,
-                                      cpu_s=cpu if args.train and cpu > 1.0 else None, motion=motion)
+            result, entry = euler_flutter(params, preset, flap, mach, grid, cpu_s=time.process_time() - start,
+                                          motion=motion)
         if entry is None:
             continue
         points[flap, grid, mach, motion] = result
@@ -489,8 +489,8 @@ def motion_study(args):
     _write_csv("motion.csv", MOTION_HEADER, rows)
     lines = ["## Transpiration against ALE: the Euler-ROM flutter point", "",
              f"Command: `make validate-rom VALIDATE_ROM=\"motion --grids {' '.join(args.grids)} --machs "
-             f"{' '.join(f'{m:g}' for m in args.machs)} --flaps {' '.join(args.flaps)} --train\"` (without `--train` it uses the cached ROMs and the "
-             "ledger only). The same 3211 training and held-out multisine, the ROM trained once on the fixed grid "
+             f"{' '.join(f'{m:g}' for m in args.machs)} --flaps {' '.join(args.flaps)} --train\"` (`--train` trains the ROMs neither cached nor in the "
+             "ledger; without it the section trains none). The same 3211 training and held-out multisine, the ROM trained once on the fixed grid "
              "with the motion as wall transpiration (the default) and once on the grid moved with it (ALE: rigid pitch "
              "and plunge, the flap deformation), default preset.", "",
              "| flap | grid | Mach | v*_f transpiration | v*_f ALE | ALE / transpiration - 1 | w_f/w_a transpiration | w_f/w_a ALE "
@@ -667,7 +667,7 @@ def main(argv=None):
     mot.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.8, 0.85])
     mot.add_argument("--flaps", nargs="+", default=["plain"])
     mot.add_argument("--preset", default=None)
-    mot.add_argument("--train", action="store_true", help="train the ROMs not cached")
+    mot.add_argument("--train", action="store_true", help="train the ROMs neither cached nor in the ledger")
     mot.set_defaults(run=motion_study)
     grid = sub.add_parser("grid", help="Euler-ROM flutter speed over grids (cached ROMs)")
     grid.add_argument("--grids", nargs="+", default=["G0", "G1", "G2", "G3"])
