@@ -50,6 +50,7 @@ event per clipped command).
 """
 from dataclasses import asdict, dataclass, fields, replace
 import functools
+import importlib
 import math
 from typing import Optional
 
@@ -128,20 +129,17 @@ class Scenario:
             registry.check_mach(self.aero, self.mach)
         except InputError as exc:
             raise InputError(f"scenario.aero/mach: {exc}") from None
-        if self.aero_grid is not None:
+        for name, what, module, known_name in (("aero_grid", "grid", "grid", "GRID_LEVELS"),
+                                               ("aero_motion", "motion mode", "motion", "MOTION_MODES")):
+            value = getattr(self, name)
+            if value is None:
+                continue
             if self.aero != "euler":
-                raise InputError(f"scenario.aero_grid applies to the euler source only (aero is {self.aero!r})")
-            from .aero.euler.grid import GRID_LEVELS
-            if self.aero_grid not in GRID_LEVELS:
-                raise InputError(f"scenario.aero_grid: unknown grid {self.aero_grid!r}; "
-                                 f"known: {', '.join(GRID_LEVELS)}")
-        if self.aero_motion is not None:
-            if self.aero != "euler":
-                raise InputError(f"scenario.aero_motion applies to the euler source only (aero is {self.aero!r})")
-            from .aero.euler.motion import MOTION_MODES
-            if self.aero_motion not in MOTION_MODES:
-                raise InputError(f"scenario.aero_motion: unknown motion mode {self.aero_motion!r}; "
-                                 f"known: {', '.join(MOTION_MODES)}")
+                raise InputError(f"scenario.{name} applies to the euler source only (aero is {self.aero!r})")
+            # imported only here: the euler package loads the numba kernels
+            known = getattr(importlib.import_module(f"flutter_sim.aero.euler.{module}"), known_name)
+            if value not in known:
+                raise InputError(f"scenario.{name}: unknown {what} {value!r}; known: {', '.join(known)}")
         if self.plant not in PLANT_KINDS:
             raise InputError(f"scenario.plant must be one of {', '.join(PLANT_KINDS)}, got {self.plant!r}")
         if self.plant == "full":
