@@ -432,18 +432,14 @@ def _moving_wall_moment(grid, mach, a, c):
     potential theory exactly the difference between the pressure of the moving body and that of
     the fixed wall with V as its normal velocity; zero on a flat plate, where u_0 . e_y = 0 on the
     wall), integrated like the loads, per unit plunge rate. Returns [C_l, C_m, C_beta]."""
-    from flutter_sim.aero.euler.motion import SEMICHORD
     from flutter_sim.aero.euler.source import EulerSource
     from flutter_sim.aero.euler.unsteady import UnsteadyRun
     source = EulerSource(a, c, 1, mach, grid=grid, progress=False)
     run = UnsteadyRun(source.base_flow(), source.kinematics, source.physical_step(), "transpiration", source.dual_time)
     w = run.flow.w[:, 0]
-    velocity = run.wall_modes[0] * (mach / SEMICHORD)            # (2, ni) at the wall nodes, unit plunge rate
-    vx, vy = (0.5 * (component + np.roll(component, -1)) for component in velocity)
+    vx, vy = run.wall_face_velocity([1.0, 0.0, 0.0])             # unit plunge rate
     dp = -(vx * w[:, 1] + vy * w[:, 2])                          # -rho V . u_0 per wall face
-    xp, yp = np.append(run.xw0, run.xw0[0]), np.append(run.yw0, run.yw0[0])
-    forces = np.array([dp * np.diff(yp), -dp * np.diff(xp), 0.5 * (xp[1:] + xp[:-1]), 0.5 * (yp[1:] + yp[:-1])])
-    return run.coefficients(forces, np.zeros(3))
+    return run.coefficients(run.pressure_forces(dp, np.zeros(3)), np.zeros(3))
 
 
 def _plunge_moment_gap(grid, mach):

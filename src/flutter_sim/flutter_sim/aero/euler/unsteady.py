@@ -112,9 +112,7 @@ class UnsteadyRun:
             xp, yp = np.append(xw, xw[0]), np.append(yw, yw[0])
             flow.dsx = np.ascontiguousarray(-np.diff(yp) - self.s0x)
             flow.dsy = np.ascontiguousarray(np.diff(xp) - self.s0y)
-            speed = np.tensordot(rate, self.wall_modes, axes=1) * (flow.mach / SEMICHORD)  # (2, ni)
-            vx = 0.5 * (speed[0] + np.roll(speed[0], -1))
-            vy = 0.5 * (speed[1] + np.roll(speed[1], -1))
+            vx, vy = self.wall_face_velocity(rate)
             flow.wall_flux = np.ascontiguousarray(vx * self.s0x + vy * self.s0y)
             return
         x, y = self._ale_nodes(xi)
@@ -126,6 +124,12 @@ class UnsteadyRun:
         flow.gj = np.ascontiguousarray((3.0 * swept_j - self.swept_prev[1]) / (2.0 * self.dt))
         self._pending = (x, y, (swept_i, swept_j))
 
+    def wall_face_velocity(self, rate):
+        """Velocity (vx, vy) [a_inf] of the rest wall faces (mean of their two nodes) for the rate
+        [d(h/b)/ds, d alpha/ds, d beta/ds] of the section's modes."""
+        speed = np.tensordot(rate, self.wall_modes, axes=1) * (self.flow.mach / SEMICHORD)  # (2, ni) at nodes
+        return 0.5 * (speed[0] + np.roll(speed[0], -1)), 0.5 * (speed[1] + np.roll(speed[1], -1))
+
     # ---- loads --------------------------------------------------------------------------
     def wall_forces(self, xi):
         """Pressure forces on the wall faces of the current state at displacement xi.
@@ -136,14 +140,17 @@ class UnsteadyRun:
             [f_x, f_y, x, y] per wall face: the force (pressure minus free-stream pressure
             times the face's area vector, nominal units) and the face mid-point.
         """
-        flow = self.flow
+        return self.pressure_forces(self.flow.wall_pressure() - 1.0 / GAMMA, xi)
+
+    def pressure_forces(self, dp, xi):
+        """`wall_forces` of a pressure difference dp (ni,) per wall face at displacement xi (the
+        wall where the motion puts it: transpiration's linearized nodes, ALE's moved grid)."""
         if self.mode == "transpiration":
             xw, yw = self._wall_nodes_linear(xi)
         else:
-            xw, yw = flow.x[:, 0], flow.y[:, 0]
+            xw, yw = self.flow.x[:, 0], self.flow.y[:, 0]
         xp, yp = np.append(xw, xw[0]), np.append(yw, yw[0])
         sx, sy = -np.diff(yp), np.diff(xp)
-        dp = flow.wall_pressure() - 1.0 / GAMMA
         return np.array([-dp * sx, -dp * sy, 0.5 * (xp[1:] + xp[:-1]), 0.5 * (yp[1:] + yp[:-1])])
 
     def coefficients(self, forces, xi):
