@@ -318,10 +318,7 @@ def section_ct5(args):
     from flutter_sim.cache_files import key_digest
     from tqdm import tqdm
     mach, alpha0, alpha1, k, ds = 0.755, 0.016, 2.51, 0.0814, 0.2
-    rows = {r[0]: [r[0], *map(float, r[1:])] for r in _read_csv_rows("ct5.csv")}
-    loops = {}
-    for grid, alpha_deg, cl, cm in _read_csv_rows("ct5_loops.csv"):
-        loops.setdefault(grid, []).append([float(alpha_deg), float(cl), float(cm)])
+    rows, loops = {}, {}
     for grid in args.grids:
         flow, _ = steady_flow(grid, mach, alpha0, coefficient_tolerance=COEFFICIENT_TOLERANCE)
         run = UnsteadyRun(flow, SectionKinematics(-0.5, 0.6, 1), dt=ds * SEMICHORD / mach, mode="ale")
@@ -358,6 +355,13 @@ def section_ct5(args):
         harmonic = first_harmonic(s, loads[:, :2], k, s[-1] - period) / (-1j * amplitude)
         rows[grid] = [grid, *(abs(harmonic)), *np.degrees(np.angle(harmonic)), float(np.mean(run.inner_counts))]
         print(f"CT5 {grid}: |C_l_alpha| {rows[grid][1]:.4f}, |C_m_alpha| {rows[grid][2]:.4f}, CPU {cpu:.0f} s", flush=True)
+    # the other grids' rows as they are now: a run of other grids may have finished meanwhile
+    for row in _read_csv_rows("ct5.csv"):
+        rows.setdefault(row[0], [row[0], *map(float, row[1:])])
+    kept_loops = {}
+    for grid, alpha_deg, cl, cm in _read_csv_rows("ct5_loops.csv"):
+        kept_loops.setdefault(grid, []).append([float(alpha_deg), float(cl), float(cm)])
+    loops.update({grid: points for grid, points in kept_loops.items() if grid not in loops})
     order = sorted(rows, key=lambda g: GRID_LEVELS[g], reverse=True)   # coarse to fine
     _write_csv("ct5.csv", ["grid", "cl_alpha_mag", "cm_alpha_mag", "cl_phase_deg", "cm_phase_deg", "mean_inner"],
                [rows[g] for g in order])

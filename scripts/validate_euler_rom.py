@@ -208,14 +208,14 @@ def train_roms(args):
         detail = (f"FAILED: {outcome.error}" if outcome.status == "failed" else
                   f"{outcome.status}, na={outcome.na} nb={outcome.nb} held-out NRMSE "
                   f"{', '.join(f'{e:.4f}' for e in outcome.heldout_nrmse)}; CPU {outcome.cpu_s:.0f} s")
-        print(f"{args.grid} {outcome.flap} M{outcome.mach:g}: {detail}", flush=True)
+        print(f"{args.grid} {args.motion} {outcome.flap} M{outcome.mach:g}: {detail}", flush=True)
         if outcome.status != "failed":
             euler_flutter(params, _preset_name(args.preset), outcome.flap, outcome.mach, args.grid,
-                          cpu_s=outcome.cpu_s if outcome.status == "trained" else None)
+                          cpu_s=outcome.cpu_s if outcome.status == "trained" else None, motion=args.motion)
 
     params = resolve_parameters(args.preset)
-    sweep_roms(params, args.flaps, args.machs, "euler",
-               {"grid": args.grid, "progress": False}, workers=args.workers, progress=sys.stderr.isatty(), report=report)
+    sweep_roms(params, args.flaps, args.machs, "euler", {"grid": args.grid, "motion": args.motion, "progress": False},
+               workers=args.workers, progress=sys.stderr.isatty(), report=report)
 
 
 HARMONIC_HEADER = ["grid", "motion", "mach", "dof", "flap_order", "k", "load", "euler_mag", "euler_phase_deg",
@@ -371,13 +371,15 @@ def boundary(args):
             for mach, _ in points:
                 model_rom = get_rom(params, kind, mach, aero=source)
                 orders[source, kind, mach] = (model_rom.na, model_rom.nb, float(max(model_rom.validation_nrmse)))
-    by_source["euler"] = {kind: [] for kind in args.flaps}
-    for kind in args.flaps:
-        for mach in machs:
-            result, entry = euler_flutter(params, _preset_name(args.preset), kind, mach, "G1")
-            if entry is not None:
-                by_source["euler"][kind].append((mach, result))
-                orders["euler", kind, mach] = (entry["na"], entry["nb"], max(entry["heldout_nrmse"]))
+    euler_labels = {motion: EULER_LABELS[motion] for motion in args.motions}
+    for motion, label in euler_labels.items():
+        by_source[label] = {kind: [] for kind in args.flaps}
+        for kind in args.flaps:
+            for mach in machs:
+                result, entry = euler_flutter(params, _preset_name(args.preset), kind, mach, "G1", motion=motion)
+                if entry is not None:
+                    by_source[label][kind].append((mach, result))
+                    orders[label, kind, mach] = (entry["na"], entry["nb"], max(entry["heldout_nrmse"]))
     rows = []
     for source, by_flap in by_source.items():
         for kind, points in by_flap.items():
@@ -388,16 +390,19 @@ def boundary(args):
     _write_csv("boundary.csv", BOUNDARY_HEADER, rows)
     fit_error = {(r[0], r[1], r[2]): r[-1] for r in rows}
     plot_flutter_boundaries_by_source(by_source, os.path.join(PARTS, "fig10_boundary_sources.png"))
-    missing = {kind: [m for m in machs if m not in [p for p, _ in by_source["euler"][kind]]] for kind in args.flaps}
+    missing = {(label, kind): [m for m in machs if m not in [p for p, _ in by_source[label][kind]]]
+               for label in euler_labels.values() for kind in args.flaps}
     lines = ["## Flutter boundary, paper Fig. 10 layout: Euler beside vortex/Prandtl-Glauert and possio", "",
-             "Command: `make validate-rom VALIDATE_ROM=\"boundary --flaps plain morph2 morph3 morph4\"` after "
-             "`scripts/validate_euler_rom.py roms --grid G1 --flaps ...` has trained the Euler ROMs (this section "
+             "Command: `make validate-rom VALIDATE_ROM=\"boundary --flaps plain morph2 morph3 morph4 --motions "
+             f"{' '.join(args.motions)}\"` after "
+             "`scripts/validate_euler_rom.py roms --grid G1 --flaps ... [--motion ale]` has trained the Euler ROMs (this section "
              "trains none: it uses the cached ROMs and, for those not cached, the entries of "
              "`euler_rom/rom_ledger.json` recorded under the current solver and training settings). Default preset (karpel1981 section, mu = "
-             f"{params.mu:g}); Euler: G1, transpiration, ds = 0.2, the default 3211 training. v*_f = U / "
+             f"{params.mu:g}); Euler: G1, ds = 0.2, the default 3211 training, with the motion as wall transpiration "
+             "(`euler`) and on the moving grid (ALE, `euler-ale`, the paper's method). v*_f = U / "
              "(b omega_alpha sqrt(mu)); the unstable structural branch by name. Figure: "
              "`euler_rom/fig10_boundary_sources.png` (colour per flap, line style per source: solid vortex, "
-             "dashed possio, dotted euler).", "",
+             "dashed possio, dotted euler, dash-dotted euler-ale).", "",
              "| flap | Mach | " + " | ".join(f"{src} v*_f | {src} w_f/w_a | {src} mode" for src in by_source) + " |",
              "| --- | --- | " + " | ".join("--- | --- | ---" for _ in by_source) + " |"]
     for kind in args.flaps:
@@ -415,12 +420,15 @@ def boundary(args):
                     cells.append(f"{result.flutter_speed:.4f}{flag} | {result.frequency_ratio:.3f} | {result.unstable_mode}")
             lines.append(f"| {kind} | {mach:g} | " + " | ".join(cells) + " |")
     lines += ["", "Not run (no Euler ROM on G1 cached or in the ledger): "
-              + ("; ".join(f"{k}: {', '.join(f'{m:g}' for m in ms)}" for k, ms in missing.items() if ms) or "none")
+              + ("; ".join(f"{label} {k}: {', '.join(f'{m:g}' for m in ms)}" for (label, k), ms in missing.items() if ms)
+                 or "none")
               + f". Points marked not valid: the ROM's held-out NRMSE exceeds {100 * MAX_VALID_NRMSE:g} % (e.g. a "
               "base flow that did not converge). vortex stops at Mach 0.7 (its range). CSV: `euler_rom/boundary.csv` (with each ROM's ARMA "
               "orders and held-out NRMSE)."]
     _fragment("40_boundary", "\n".join(lines))
 
+
+EULER_LABELS = {"transpiration": "euler", "ale": "euler-ale"}   # boundary columns per motion mode
 
 MOTION_HEADER = ["grid", "flap", "mach", "motion", "flutter_speed", "frequency_ratio", "unstable_mode", "na", "nb",
                  "heldout_nrmse_max", "cpu_s"]
@@ -639,6 +647,8 @@ def main(argv=None):
     roms.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     roms.add_argument("--preset", default=None)
     roms.add_argument("--workers", type=int, default=1, help="parallel worker processes (cases at a time)")
+    roms.add_argument("--motion", default="transpiration", choices=list(EULER_LABELS),
+                      help="the training motion on the fixed grid (transpiration) or the moving grid (ale)")
     roms.set_defaults(run=train_roms)
     harm = sub.add_parser("harmonic", help="Euler against possio, harmonic motion")
     harm.add_argument("--grid", default="G1")
@@ -657,6 +667,8 @@ def main(argv=None):
     bound.add_argument("--flaps", nargs="+", default=["plain", "morph2", "morph3", "morph4"])
     bound.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     bound.add_argument("--preset", default=None)
+    bound.add_argument("--motions", nargs="+", default=["transpiration", "ale"], choices=list(EULER_LABELS),
+                       help="Euler ROMs trained with these motion modes, one column each")
     bound.set_defaults(run=boundary)
     mot = sub.add_parser("motion", help="Euler-ROM flutter point, transpiration against ALE training")
     mot.add_argument("--grids", nargs="+", default=["G0", "G1"])

@@ -90,20 +90,23 @@ def _pitch_then_flap(ds, n=30, flap_start=20):
     return Motion(ds, np.cumsum(rate, axis=0) * ds, rate)
 
 
-def test_a_flap_free_prefix_is_shared_between_flaps_bit_for_bit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("motion_mode", ["transpiration", "ale"])
+def test_a_flap_free_prefix_is_shared_between_flaps_bit_for_bit(tmp_path, monkeypatch, motion_mode):
     from flutter_sim.aero.euler.unsteady import UnsteadyRun
     steps = []
     original_step = UnsteadyRun.step
     monkeypatch.setattr(UnsteadyRun, "step", lambda run, xi, rate: steps.append(1) or original_step(run, xi, rate))
-    plain = EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", progress=False)
+    plain = EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion=motion_mode, progress=False)
     motion = _pitch_then_flap(plain.ds)
     plain_loads = plain.simulate(motion)
-    morph = EulerSource(-0.4, 0.5, 3, 0.5, grid="G0", progress=False)   # another flap kind and hinge
+    # another flap kind and hinge
+    morph = EulerSource(-0.4, 0.5, 3, 0.5, grid="G0", motion=motion_mode, progress=False)
     inputs = np.hstack([motion.displacement, motion.rate])
     path = morph.shared_prefix_file(motion)
     assert morph._shared_prefix_steps(inputs) == 20 and path == morph.shared_prefix_path(inputs[:20])[1]
     assert path == plain.shared_prefix_file(motion) and os.path.exists(path)
-    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion="ale").shared_prefix_file(motion) is None
+    other_mode = {"transpiration": "ale", "ale": "transpiration"}[motion_mode]
+    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion=other_mode).shared_prefix_file(motion) != path
     steps.clear()
     resumed = morph.simulate(motion)
     assert len(steps) == 10 and len(morph.last_run.inner_counts) == 30
@@ -117,7 +120,13 @@ def test_a_flap_free_prefix_is_shared_between_flaps_bit_for_bit(tmp_path, monkey
     assert np.abs(resumed[:20, 2] - plain_loads[:20, 2]).max() > 0
     assert np.abs(resumed[20:] - plain_loads[20:]).min() > 0
     # another elastic axis moves the pitch motion's flow: its own prefix
-    assert EulerSource(-0.3, 0.6, 1, 0.5, grid="G0").shared_prefix_path(inputs[:20])[1] != path
+    assert EulerSource(-0.3, 0.6, 1, 0.5, grid="G0", motion=motion_mode).shared_prefix_path(inputs[:20])[1] != path
+    # a damaged prefix file is recomputed (and replaced), not trusted
+    with open(path, "r+b") as handle:
+        handle.truncate(os.path.getsize(path) // 2)
+    steps.clear()
+    np.testing.assert_array_equal(morph.simulate(motion), from_rest)
+    assert len(steps) == 30
 
 
 def test_which_motions_share_a_prefix():
@@ -127,7 +136,6 @@ def test_which_motions_share_a_prefix():
     assert source._shared_prefix_steps(inputs) == 40
     inputs[5, 5] = 1e-3   # a flap rate alone counts as motion
     assert source._shared_prefix_steps(inputs) == 0   # 5 steps: under a tenth of the record
-    assert EulerSource(-0.4, 0.6, 1, 0.5, grid="G0", motion="ale")._shared_prefix_steps(np.zeros((100, 6))) == 0
 
 
 def test_first_harmonic_fit():

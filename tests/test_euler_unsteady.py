@@ -56,6 +56,10 @@ def test_large_flap_deflection_keeps_every_cell_area_positive(grid_name, order):
         assert (grid_metrics(x, y)[4] / rest_area).min() > 0.2
         xw, yw = kin.displaced(grid.x[:, 0], grid.y[:, 0], (0.0, 0.0, beta))
         assert np.abs(x[:, 0] - xw).max() < 1e-14 and np.abs(y[:, 0] - yw).max() < 1e-14
+    # at rest the grid is exactly the rest grid (a plain flap's rotation by 0 is not, at round-off)
+    x, y = flap_deformed_nodes(kin, grid.x, grid.y, blend, 0.0)
+    np.testing.assert_array_equal(x, grid.x)
+    np.testing.assert_array_equal(y, grid.y)
 
 
 def test_transpiration_agrees_with_ale_for_a_small_pitch_ramp():

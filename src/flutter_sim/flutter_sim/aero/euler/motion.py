@@ -124,6 +124,10 @@ def flap_deformed_nodes(kinematics, x0, y0, blend, beta):
     beta : float
         Flap deflection [rad].
     """
+    if beta == 0.0:
+        # exactly the rest grid: the plain flap's rotation by 0 about the hinge moves nodes at
+        # round-off, which would make a flap-free motion's flow depend on the flap kind
+        return x0.copy(), y0.copy()
     if kinematics.order == 1:
         xw0, yw0 = x0[:, 0], y0[:, 0]
         xf_wall, yf_wall = kinematics.displaced(xw0, yw0, (0.0, 0.0, beta))

@@ -17,8 +17,9 @@ from .unsteady import DualTimeSettings, UnsteadyRun
 
 SOLVER_VERSION = 3  # bumped when the output for given settings changes
 # Bumped when the ALE mesh motion changes (keys only motion="ale" results; 2: interior nodes of a
-# morphing flap follow the camber line at their own abscissa)
-ALE_MESH_VERSION = 2
+# morphing flap follow the camber line at their own abscissa; 3: a flap at rest leaves the grid
+# exactly at rest, so a flap-free prefix is shared between flap kinds in ALE too)
+ALE_MESH_VERSION = 3
 STEADY_DROP = 1e-8
 STEADY_MAX_ITERATIONS = 12000
 RETRIES = 2
@@ -221,12 +222,13 @@ class EulerSource:
     def simulate(self, motion: Motion):
         """Load coefficients [C_l, C_m, C_beta] (n, 3) of a sampled motion starting from rest.
 
-        In transpiration mode, a motion whose flap stays at rest over a leading part of the
-        record (the 3211 training: plunge and pitch come first) shares that part with every
-        flap kind and hinge: the flow never sees the flap mode there. The flow's time levels at
-        the end of that part and its wall forces up to there are cached (`shared_prefix_path`),
-        so the next flap's run resumes from them; its loads are the same to the last bit as
-        those of the run from rest (tests/test_euler_source.py).
+        A motion whose flap stays at rest over a leading part of the record (the 3211
+        training: plunge and pitch come first) shares that part with every flap kind and hinge,
+        in either motion mode: neither the flow nor the grid sees the flap mode there. The
+        run's checkpoint at the end of that part (`UnsteadyRun.save_checkpoint`) and its wall
+        forces up to there are cached (`shared_prefix_path`), so the next flap's run resumes
+        from them; its loads are the same to the last bit as those of the run from rest
+        (tests/test_euler_source.py).
         """
         from tqdm import tqdm
 
@@ -244,8 +246,8 @@ class EulerSource:
         shared = self._shared_prefix_steps(inputs)
         key, path = self.shared_prefix_path(inputs[:shared]) if shared else (None, None)
         start, prefix_forces = 0, []
-        if shared and (saved := self._load_shared_prefix(key, path, shared, run)) is not None:
-            for index, forces in enumerate(saved):
+        if shared and (saved := run.load_checkpoint(path, key)) is not None:
+            for index, forces in enumerate(saved["forces"]):
                 if (sample := sample_of(index)) is not None:
                     loads[sample] = run.coefficients(forces, inputs[index, :3]) - run.base_loads
             start = shared
@@ -258,8 +260,7 @@ class EulerSource:
             if index < shared:
                 prefix_forces.append(run.forces)
                 if index + 1 == shared:
-                    savez_atomically(path, key=json.dumps(key, sort_keys=True), forces=np.array(prefix_forces),
-                                     **run.time_levels())
+                    run.save_checkpoint(path, key, forces=np.array(prefix_forces))
             bar.update()
         bar.close()
         self.last_run = run
@@ -286,9 +287,7 @@ class EulerSource:
 
     def _shared_prefix_steps(self, inputs):
         """Leading BDF2 steps of `inputs` (rows [xi, d xi/ds]) with the flap exactly at rest, if
-        they are worth sharing (transpiration, at least a tenth of the record); else 0."""
-        if self.motion != "transpiration":
-            return 0   # an ALE grid's rest position already depends on the flap kind (round-off)
+        they are worth sharing (at least a tenth of the record); else 0."""
         moving = np.flatnonzero((inputs[:, 2] != 0.0) | (inputs[:, 5] != 0.0))
         steps = int(moving[0]) if moving.size else len(inputs)
         return steps if steps >= max(1, len(inputs) // 10) else 0
@@ -300,31 +299,11 @@ class EulerSource:
 
         Returns
         -------
-        key : dict
+        key : str
+            JSON of the key (the checkpoint's).
         path : str
         """
         settings = {name: value for name, value in self.settings().items() if name not in ("flap_order", "c")}
         key = {"shared_prefix": settings,
                "inputs": hashlib.sha256(np.ascontiguousarray(prefix_inputs, dtype=float).tobytes()).hexdigest()}
-        return key, os.path.join(cache_dir(), f"prefix-{key_digest(key)}.npz")
-
-    @staticmethod
-    def _load_shared_prefix(key, path, steps, run):
-        """Resume `run` from the cached prefix of `steps` steps at `path`; its wall forces per step,
-        or None if there is none or it does not fit (then it is recomputed and overwritten)."""
-        if not os.path.exists(path):
-            return None
-        try:
-            with np.load(path) as data:
-                if json.loads(str(data["key"])) != key or data["forces"].shape[0] != steps:
-                    return None
-                levels = {name: data[name] for name in ("w_n", "w_nm1", "vol_n", "vol_nm1", "step_index",
-                                                        "inner_counts")}
-                forces = data["forces"].copy()
-        except (OSError, ValueError, KeyError):
-            return None
-        try:
-            run.resume(levels)
-        except InputError:
-            return None
-        return forces
+        return json.dumps(key, sort_keys=True), os.path.join(cache_dir(), f"prefix-{key_digest(key)}.npz")

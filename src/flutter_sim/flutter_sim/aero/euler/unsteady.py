@@ -28,6 +28,7 @@ around the far-field boundary does not change (Kelvin).
 """
 import copy
 import os
+import zipfile
 from dataclasses import dataclass, asdict
 
 import numpy as np
@@ -206,14 +207,14 @@ class UnsteadyRun:
         self.forces = self.wall_forces(xi)
         return self.coefficients(self.forces, xi) - self.base_loads
 
-    # ---- snapshots (in memory) and resuming on a fixed grid (on disk) ---------------------
+    # ---- snapshots (in memory) and checkpoints (on disk) ----------------------------------
     # what `step` changes: the time levels and their volumes, the moved grid (ALE), the counts
     _STEPPED = ("w_n", "w_nm1", "vol_n", "vol_nm1", "swept_prev", "x_prev", "y_prev", "step_index")
 
     def snapshot(self):
         """Copies of everything `step` changes (the above, the inner-iteration counts and the
-        flow's arrays, its moved geometry included), for `restore` in this process; any mode.
-        `time_levels` is the part a fixed-grid run needs to resume elsewhere."""
+        flow's arrays, its moved geometry included), for `restore` in this process; any mode
+        (`save_checkpoint` writes one to disk)."""
         saved = {name: copy.deepcopy(getattr(self, name)) for name in self._STEPPED}
         saved["inner_counts"] = list(self.inner_counts)
         saved["flow"] = {name: copy.deepcopy(value) for name, value in vars(self.flow).items()
@@ -259,7 +260,7 @@ class UnsteadyRun:
                 if str(data["checkpoint_key"]) != key:
                     return None
                 arrays = {name: data[name] for name in data.files}
-        except (OSError, ValueError, KeyError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return None
         saved = {"flow": {}}
         for stem, array in arrays.items():
@@ -280,26 +281,3 @@ class UnsteadyRun:
         saved["inner_counts"] = [int(n) for n in saved["inner_counts"]]
         self.restore(saved)
         return {stem[len("extra/"):]: array for stem, array in arrays.items() if stem.startswith("extra/")}
-
-    def time_levels(self):
-        """What the next `step` reads of the past on a fixed grid (transpiration): copies of the
-        two time levels, their cell volumes, the step count and the inner-iteration counts."""
-        if self.mode != "transpiration":
-            raise InputError("time levels resume a fixed-grid (transpiration) run only")
-        return {"w_n": self.w_n.copy(), "w_nm1": self.w_nm1.copy(), "vol_n": self.vol_n.copy(),
-                "vol_nm1": self.vol_nm1.copy(), "step_index": np.array(self.step_index),
-                "inner_counts": np.array(self.inner_counts, dtype=np.int64)}
-
-    def resume(self, levels):
-        """Continue from `time_levels` of a run on the same grid, flow and time step: the next
-        `step` is the one that run would have taken (the section's modes may differ where its
-        motion so far did not use them)."""
-        if self.mode != "transpiration":
-            raise InputError("time levels resume a fixed-grid (transpiration) run only")
-        if levels["w_n"].shape != self.w_n.shape:
-            raise InputError(f"time levels of shape {levels['w_n'].shape} do not fit this grid {self.w_n.shape}")
-        self.w_n, self.w_nm1 = levels["w_n"].copy(), levels["w_nm1"].copy()
-        self.vol_n, self.vol_nm1 = levels["vol_n"].copy(), levels["vol_nm1"].copy()
-        self.flow.w = self.w_n.copy()
-        self.step_index = int(levels["step_index"])
-        self.inner_counts = [int(n) for n in levels["inner_counts"]]
