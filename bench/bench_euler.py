@@ -21,8 +21,10 @@ shared flap-free first part (`EulerSource.simulate`), with their ratio.
 the 60-minute target; then the same sweep again, all cached, and how many of its ROMs are
 equal bit for bit to same-key ROMs of the project's cache (``cache/rom``), where there are.
 
+``--motion ale`` runs both on the moving grid instead of with transpiration.
+
 Usage: .venv/bin/python bench/bench_euler.py [--grids G0 G1 G2] [--multigrid G1] [--training]
-       [--sweep [--sweep-machs 0.4 0.5 ...] [--workers 2]]
+       [--sweep [--sweep-machs 0.4 0.5 ...] [--workers 2]] [--motion transpiration|ale]
 """
 import argparse
 import os
@@ -131,13 +133,13 @@ def bench_multigrid(name):
     print(f"{name} unsteady: single grid / multigrid CPU per step = {cost['single grid'] / cost['multigrid']:.2f}")
 
 
-def bench_training():
+def bench_training(motion_mode):
     from flutter_sim.aero.euler.source import EulerSource, steady_flow
     from flutter_sim.rom import training_motion
     steady_flow("G1", 0.5)  # cached base flow, not timed
     cpu = {}
     for label, flap_order in (("from rest", 1), ("resumed", 2)):
-        source = EulerSource(-0.4, 0.6, flap_order, 0.5, grid="G1", progress=True)
+        source = EulerSource(-0.4, 0.6, flap_order, 0.5, grid="G1", motion=motion_mode, progress=True)
         motion = training_motion(source.ds)
         prefix = source.shared_prefix_file(motion)
         if label == "from rest" and os.path.exists(prefix):   # the first flap computes the shared part itself
@@ -145,13 +147,13 @@ def bench_training():
         wall, start = time.perf_counter(), time.process_time()
         source.simulate(motion)
         wall, cpu[label] = time.perf_counter() - wall, time.process_time() - start
-        print(f"3211 training, G1, Mach 0.5, flap order {flap_order} ({label}): {motion.n_samples} samples, "
+        print(f"3211 training, G1, Mach 0.5, {motion_mode}, flap order {flap_order} ({label}): {motion.n_samples} samples, "
               f"{cpu[label]:.0f} s CPU ({wall:.0f} s wall), {np.mean(source.last_run.inner_counts):.1f} inner "
               f"iterations per step; target 300 s: ratio {cpu[label] / 300.0:.2f}", flush=True)
-    print(f"3211 training: resumed / from rest CPU = {cpu['resumed'] / cpu['from rest']:.2f}")
+    print(f"3211 training ({motion_mode}): resumed / from rest CPU = {cpu['resumed'] / cpu['from rest']:.2f}")
 
 
-def bench_sweep(machs, workers, grid="G1"):
+def bench_sweep(machs, workers, grid="G1", motion_mode="transpiration"):
     import tempfile
 
     from flutter_sim.aero.euler.sweep import sweep_roms
@@ -166,12 +168,12 @@ def bench_sweep(machs, workers, grid="G1"):
         times = []
         for label in ("empty cache", "all cached"):
             wall = time.perf_counter()
-            outcomes = sweep_roms(params, list(FLAP_KINDS), machs, "euler", {"grid": grid, "progress": False},
-                                  workers=workers, progress=True)
+            outcomes = sweep_roms(params, list(FLAP_KINDS), machs, "euler",
+                                  {"grid": grid, "motion": motion_mode, "progress": False}, workers=workers, progress=True)
             times.append(time.perf_counter() - wall)
             failed = [f"{o.flap} M{o.mach:g}: {o.error}" for o in outcomes if o.status == "failed"]
             cpu = sum(o.cpu_s for o in outcomes)
-            print(f"Fig. 10 sweep, {len(outcomes)} {grid} ROMs, {workers} workers, {label}: {times[-1]:.0f} s wall "
+            print(f"Fig. 10 sweep, {len(outcomes)} {grid} {motion_mode} ROMs, {workers} workers, {label}: {times[-1]:.0f} s wall "
                   f"({times[-1] / 60:.1f} min), {cpu:.0f} CPU s in the cases (base flows apart), "
                   f"{len(failed)} failed{': ' + '; '.join(failed) if failed else ''}", flush=True)
         print(f"Fig. 10 sweep from an empty cache / 60-minute target = {times[0] / 3600.0:.2f}")
@@ -195,15 +197,17 @@ def main(argv=None):
     parser.add_argument("--sweep-machs", nargs="+", type=float, default=[0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
     parser.add_argument("--sweep-grid", default="G1", help="grid of the sweep (G0: a quick check of the bench)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--motion", default="transpiration", choices=["transpiration", "ale"],
+                        help="motion mode of --training and --sweep")
     args = parser.parse_args(argv)
     for name in args.grids:
         bench_grid(name)
     if args.multigrid:
         bench_multigrid(args.multigrid)
     if args.training:
-        bench_training()
+        bench_training(args.motion)
     if args.sweep:
-        bench_sweep(args.sweep_machs, args.workers, args.sweep_grid)
+        bench_sweep(args.sweep_machs, args.workers, args.sweep_grid, args.motion)
     return 0
 
 
