@@ -39,6 +39,7 @@ sys.path.insert(0, os.path.join(ROOT, "src", "flutter_sim"))
 
 from flutter_sim.aero.euler import kernels  # noqa: E402
 from flutter_sim.aero.euler.grid import make_grid  # noqa: E402
+from flutter_sim.aero.euler.motion import MOTION_MODES  # noqa: E402
 from flutter_sim.aero.euler.solver import EulerFlow, SchemeSettings  # noqa: E402
 
 
@@ -197,7 +198,7 @@ def main(argv=None):
     parser.add_argument("--sweep-machs", nargs="+", type=float, default=[0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
     parser.add_argument("--sweep-grid", default="G1", help="grid of the sweep (G0: a quick check of the bench)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--motion", default="transpiration", choices=["transpiration", "ale"],
+    parser.add_argument("--motion", default="transpiration", choices=MOTION_MODES,
                         help="motion mode of --training and --sweep")
     args = parser.parse_args(argv)
     for name in args.grids:

@@ -639,6 +639,8 @@ def grid_study(args):
 
 
 def main(argv=None):
+    from flutter_sim.aero.euler.motion import MOTION_MODES
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="section", required=True)
     roms = sub.add_parser("roms", help="train/cache Euler ROMs")
@@ -647,12 +649,12 @@ def main(argv=None):
     roms.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     roms.add_argument("--preset", default=None)
     roms.add_argument("--workers", type=int, default=1, help="parallel worker processes (cases at a time)")
-    roms.add_argument("--motion", default="transpiration", choices=list(EULER_LABELS),
+    roms.add_argument("--motion", default="transpiration", choices=MOTION_MODES,
                       help="the training motion on the fixed grid (transpiration) or the moving grid (ale)")
     roms.set_defaults(run=train_roms)
     harm = sub.add_parser("harmonic", help="Euler against possio, harmonic motion")
     harm.add_argument("--grid", default="G1")
-    harm.add_argument("--motions", nargs="+", default=["transpiration"], choices=["transpiration", "ale"])
+    harm.add_argument("--motions", nargs="+", default=["transpiration"], choices=MOTION_MODES)
     harm.add_argument("--machs", nargs="+", type=float, default=[0.5, 0.3])
     harm.add_argument("--preset", default=None)
     harm.add_argument("--modes", nargs="+", default=["pitch", "plunge", "plain", "morph2", "morph3", "morph4"])
@@ -667,7 +669,7 @@ def main(argv=None):
     bound.add_argument("--flaps", nargs="+", default=["plain", "morph2", "morph3", "morph4"])
     bound.add_argument("--machs", nargs="+", type=float, default=list(FIG10_MACHS))
     bound.add_argument("--preset", default=None)
-    bound.add_argument("--motions", nargs="+", default=["transpiration", "ale"], choices=list(EULER_LABELS),
+    bound.add_argument("--motions", nargs="+", default=["transpiration", "ale"], choices=MOTION_MODES,
                        help="Euler ROMs trained with these motion modes, one column each")
     bound.set_defaults(run=boundary)
     mot = sub.add_parser("motion", help="Euler-ROM flutter point, transpiration against ALE training")

@@ -18,12 +18,11 @@ import functools
 import hashlib
 import json
 import os
-import zipfile
 
 import numpy as np
 
 from flutter_sim import rom as rom_module
-from flutter_sim.cache_files import cache_subdir, key_digest, savez_atomically
+from flutter_sim.cache_files import UNREADABLE_NPZ_ERRORS, cache_subdir, key_digest, savez_atomically
 from flutter_sim.errors import InputError
 from flutter_sim.plant import MEASURED_OUTPUTS
 
@@ -125,7 +124,7 @@ def load(path, detail=None):
         compensator = LinearCompensator(header["name"], header["outputs"], header["design_speed"], header["dt"],
                                         forms["continuous"], forms["discrete"], header["info"], detail)
         return header["key"], compensator
-    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+    except (*UNREADABLE_NPZ_ERRORS, TypeError) as exc:
         raise InputError(f"corrupt compensator cache file {path} (not a readable compensator artifact: "
                          f"{type(exc).__name__}); delete it to design again") from None
 

@@ -8,8 +8,12 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 
 import numpy as np
+
+# what reading a damaged or foreign .npz artifact raises (truncated, not a zip, a missing array)
+UNREADABLE_NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 
 
 def cache_root():

@@ -33,13 +33,12 @@ import json
 import multiprocessing
 import os
 import tempfile
-import zipfile
 
 import numpy as np
 
 from .aero.registry import DEFAULT_SOURCE, make_source
 from .aero.source import Motion
-from .cache_files import cache_subdir, key_digest, savez_atomically
+from .cache_files import UNREADABLE_NPZ_ERRORS, cache_subdir, key_digest, savez_atomically
 from .errors import InputError
 
 # Bump whenever the identification algorithm changes (the cache key includes it).
@@ -577,7 +576,7 @@ def _cached_artifact(path, key_settings):
         return None
     try:
         rom = AeroROM.load(path)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except UNREADABLE_NPZ_ERRORS as exc:
         raise InputError(f"corrupt ROM cache file {path} (not a readable ROM artifact: "
                          f"{type(exc).__name__}); delete it to rebuild the ROM") from None
     return rom if rom.settings == key_settings else None

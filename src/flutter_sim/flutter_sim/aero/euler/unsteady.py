@@ -28,11 +28,11 @@ around the far-field boundary does not change (Kelvin).
 """
 import copy
 import os
-import zipfile
 from dataclasses import dataclass, asdict
 
 import numpy as np
 
+from flutter_sim.cache_files import UNREADABLE_NPZ_ERRORS
 from flutter_sim.errors import InputError
 
 from .kernels import GAMMA
@@ -260,7 +260,7 @@ class UnsteadyRun:
                 if str(data["checkpoint_key"]) != key:
                     return None
                 arrays = {name: data[name] for name in data.files}
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        except UNREADABLE_NPZ_ERRORS:
             return None
         saved = {"flow": {}}
         for stem, array in arrays.items():
