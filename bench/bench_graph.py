@@ -64,6 +64,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [os.path.join(ROOT, "src", "flutter_sim"), os.path.join(ROOT, "src", "flutter_controller")]
 
 from flutter_sim import ros_runtime  # noqa: E402
+from flutter_sim.ros.common import CONTROLLER_DEFAULTS, PLANT_DEFAULTS  # noqa: E402
 
 PING_PONG_ROLE = """
 import sys, time
@@ -71,7 +72,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from flutter_sim import topics
 from flutter_sim.ros.rclpy_adapter import SubscriptionWait
-role, count, waiting, budget_s = sys.argv[1], int(sys.argv[2]), sys.argv[3], float(sys.argv[4])
+from flutter_sim.ros.realtime import configure_realtime
+role, count, waiting, budget_s, priority = sys.argv[1], int(sys.argv[2]), sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
 rclpy.init()
 node = rclpy.create_node("bench_" + role)
 Measurement, Command = topics.MEASUREMENT.message_class(), topics.FLAP_COMMAND.message_class()
@@ -105,6 +107,7 @@ if role == "pong":
     while pub.get_subscription_count() < 1:
         executor.spin_once(timeout_sec=0.01)
     sub = node.create_subscription(Measurement, topics.MEASUREMENT.name, on_ping, qos)
+    configure_realtime(priority, lock_memory=False)  # as the graph's lock-step nodes (0: nothing)
     try:
         serve(sub, on_ping)
     except BaseException:
@@ -124,6 +127,7 @@ else:
     sub = node.create_subscription(Command, topics.FLAP_COMMAND.name, on_pong, qos)
     while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
         executor.spin_once(timeout_sec=0.01)
+    configure_realtime(priority, lock_memory=False)
     time.sleep(0.2)
     start = time.monotonic()
     stop_at = start + budget_s  # under heavy load a round trip can take 50 ms: bounded
@@ -302,20 +306,24 @@ def emit(section, **record):
     print(json.dumps({"section": section, **record}), flush=True)
 
 
-def ping_pong_rate(count, budget_s, waiting="executor"):
+def ping_pong_rate(count, budget_s, waiting="executor", priorities=(0, 0)):
     """Round trips per second of the bare two-process rclpy ping-pong: `count` round trips, or
     as many as fit in `budget_s` seconds (measured under load 12-15: the executor ping-pong
     fell to 17-40 round trips/s, 3000 of them took minutes).
 
     `waiting` is how both ends wait for a message: ``"executor"`` (``SingleThreadedExecutor``,
     the baseline) or ``"waitset"`` (:class:`flutter_sim.ros.rclpy_adapter.SubscriptionWait`).
+    `priorities`: SCHED_FIFO priorities of the ping and the pong process (0: the default policy),
+    set as the lock-step graph's plant and controller set theirs.
     """
     python = ros_runtime.project_paths().venv_python
     with ros_runtime.isolated_domain() as domain_id:
         env = ros_runtime.ros_environment(domain_id)
-        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting, str(budget_s)], env=env)
+        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting, str(budget_s),
+                                 str(priorities[1])], env=env)
         try:
-            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting, str(budget_s)], env=env,
+            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting, str(budget_s),
+                                   str(priorities[0])], env=env,
                                   capture_output=True, text=True, timeout=600, check=True)
         finally:
             pong.terminate()
@@ -354,16 +362,20 @@ def per_step(before, after, steps):
 STALLED_PING_PONG_PER_S = 100.0
 
 
-def sane_ping_pong_rate(count, budget_s, waiting="executor", attempts=3):
+def sane_ping_pong_rate(count, budget_s, waiting="executor", attempts=3, priorities=(0, 0)):
     """(rate, [stalled rates]) of :func:`ping_pong_rate`, measured again (at most `attempts`
     times) when it stalled; every stalled rate is reported, none is hidden."""
     stalled = []
     for _ in range(attempts):
-        rate = ping_pong_rate(count, budget_s, waiting)
+        rate = ping_pong_rate(count, budget_s, waiting, priorities)
         if rate >= STALLED_PING_PONG_PER_S:
             return rate, stalled
         stalled.append(rate)
     return rate, stalled[:-1]
+
+
+#: SCHED_FIFO priorities of the plant and the controller (their nodes' ``realtime_priority``).
+LOOP_PRIORITIES = (PLANT_DEFAULTS["realtime_priority"], CONTROLLER_DEFAULTS["realtime_priority"])
 
 
 def lockstep_rounds(args, bag_dir):
@@ -382,6 +394,10 @@ def lockstep_rounds(args, bag_dir):
         baseline, stalled = sane_ping_pong_rate(args.steps, args.ping_pong_max_s)
         waitset = (sane_ping_pong_rate(args.steps, args.ping_pong_max_s, waiting="waitset")[0]
                    if index == 0 else None)
+        # The ping-pong with both ends at the graph's lock-step SCHED_FIFO priorities: the
+        # graph's nodes run at them, the baseline of the target does not (both reported).
+        fifo = (sane_ping_pong_rate(args.steps, args.ping_pong_max_s, priorities=LOOP_PRIORITIES)[0]
+                if index == 0 else None)
         affinity = {} if args.cpu_affinity is None else {"cpu_affinity": args.cpu_affinity}
         with GraphSession(scenario, plant=affinity, controller=dict(affinity, controller="lqg"),
                           recorder=affinity) as graph:
@@ -395,7 +411,9 @@ def lockstep_rounds(args, bag_dir):
         emit("lockstep", round=index, load=loadavg, graph_steps_per_s=summary["steps_per_s"],
              ping_pong_round_trips_per_s=baseline, stalled_ping_pongs_per_s=stalled, ratio=ratios[-1],
              ratio_to_ping_pong_waitset=None if waitset is None else summary["steps_per_s"] / waitset,
+             ratio_to_ping_pong_sched_fifo=None if fifo is None else summary["steps_per_s"] / fifo,
              graph_latency_us=summary["latency_us"], missed_steps=summary["missed_steps"],
+             recorder_hold_s=summary["recorder_hold_s"], sched_fifo=(summary["realtime_setup"] or {}).get("sched_fifo"),
              cpu_affinity=summary.get("cpu_affinity"), per_step=cost)
     emit("lockstep", summary=True, median_ratio=statistics.median(ratios), min_ratio=min(ratios),
          target="every round >= 0.8, median >= 0.9",

@@ -189,6 +189,10 @@ def test_closed_loop_decays_and_open_loop_grows(graph_run):
 def test_lockstep_bag_equals_offline_simulation_and_repeats_exactly(graph_run):
     summary, bag = graph_run("lqg_a", SCENARIO)
     assert summary["steps"] == SCENARIO.n_steps and summary["missed_steps"] == 0
+    # Lock-step asks for SCHED_FIFO (the kernel may refuse; the run is the same), memory unlocked.
+    setup = summary["realtime_setup"]
+    assert setup["sched_fifo"].startswith(("granted priority 80 ", "refused")), setup
+    assert setup["mlockall"] == "not requested", setup
     states, measurements, commands, steps = trajectory(bag)
     offline = simulate(SCENARIO, make_controller("lqg", SCENARIO))
     assert states.shape == offline.state.shape
@@ -203,6 +207,18 @@ def test_lockstep_bag_equals_offline_simulation_and_repeats_exactly(graph_run):
         first = sorted(m.data for m, d in bag[topic] if getattr(d, "kind", "") != "controller_pinned")
         second = sorted(m.data for m, d in again[topic] if getattr(d, "kind", "") != "controller_pinned")
         assert first == second, f"{topic}: message data differ between two runs with one seed"
+
+
+def test_lockstep_plant_waits_for_a_slow_recorder_and_the_bag_stays_whole(bag_root):
+    # The recorder writes only every 0.4 s: unpaced, the plant would run the 1,000 steps far
+    # ahead of it (a few thousand steps per second); paced, it holds at RECORDER_LAG_STEPS.
+    scenario = SCENARIO.with_changes(duration_s=1.0)
+    summary = run_scenario(scenario, str(bag_root / "slow_recorder"), controller={"controller": "lqg"},
+                           recorder={"take_period_s": 0.4})
+    assert summary["recorder_paced"] is True
+    assert summary["recorder_hold_s"] > 0.2, summary["recorder_hold_s"]
+    states, measurements, commands, steps = trajectory(read_bag(summary["bag"]))
+    assert steps == list(range(scenario.n_steps)) and len(measurements) == scenario.n_steps
 
 
 def test_one_shot_summary_breaks_its_wall_time_into_phases(graph_run):

@@ -23,7 +23,8 @@ least every ``EXECUTOR_TURN_NS``, so its timers and graph events keep working.
 ROS parameters: ``controller``, ``controller_options_json`` (JSON object of keyword options
 of the controller class), ``mode``, ``command_readers`` (the measurements are subscribed only
 once the command publisher has matched this many readers: 1 for the plant, 2 with a recorder),
-``realtime_priority`` (SCHED_FIFO priority in real-time mode, 0: none), and the scenario fields
+``realtime_priority`` (SCHED_FIFO priority in both modes, ``mlockall`` in real-time mode
+only; 0: none), and the scenario fields
 (see :mod:`flutter_sim.ros.plant_node`).
 
 Run: ``python -m flutter_controller.controller_node --ros-args --params-file controller.yaml``.
@@ -59,7 +60,8 @@ class ControllerNode(Node):
         scenario, options = scenario_and_parameters(self, CONTROLLER_DEFAULTS)
         mode = check_mode(options["mode"], "flutter_controller")
         self.sim_time_stamps = mode == LOCKSTEP
-        self.realtime_priority = int(options["realtime_priority"]) if mode == REALTIME else 0
+        self.realtime = mode == REALTIME
+        self.realtime_priority = int(options["realtime_priority"])
         command_class = topics.FLAP_COMMAND.message_class()
         self.load_controller(scenario, options)
         self.command_readers = int(options["command_readers"])
@@ -125,9 +127,10 @@ class ControllerNode(Node):
         from flutter_sim.ros.realtime import configure_realtime
 
         if self.realtime_priority:
-            setup = configure_realtime(self.realtime_priority, lock_memory=True)
+            # Both modes (see flutter_sim.ros.plant_node); memory locked in real time only.
+            setup = configure_realtime(self.realtime_priority, lock_memory=self.realtime)
             refused = {key: value for key, value in setup.items() if value.startswith("refused")}
-            if refused:
+            if refused and self.realtime:
                 self.get_logger().warning(f"real-time set-up refused by the kernel: {refused}")
         with self.subscribe_when_readers_matched(executor) as measurements:
             turn_due_ns = time.monotonic_ns() + EXECUTOR_TURN_NS

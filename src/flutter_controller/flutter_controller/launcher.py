@@ -162,17 +162,19 @@ class Supervisor:
                 time.sleep(0.01)
             _signal_group(child.pid, signal.SIGKILL)
 
-    def stop_all(self, last=()):
-        """Stop every child; those in `last` after all others (e.g. the recorder)."""
-        first = [name for name in self.children if name not in last]
-        self.stop(first)
+    def stop_all(self, first=(), last=()):
+        """Stop every child: those in `first` before, those in `last` after all others."""
+        self.stop([name for name in first if name in self.children])
+        self.stop([name for name in self.children if name not in first and name not in last])
         self.stop([name for name in last if name in self.children])
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc_info):
-        self.stop_all(last=(RECORDER,))
+        # The plant first: stopped mid-run it keeps its writers until the recorder has every
+        # measurement it sent (PlantNode.on_terminate), the controller's answers still flowing.
+        self.stop_all(first=(PLANT,), last=(RECORDER,))
 
 
 @contextlib.contextmanager

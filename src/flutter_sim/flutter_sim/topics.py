@@ -144,7 +144,20 @@ CLOCK = Topic(
     recorded=False,
 )
 
-CONTRACT = (MEASUREMENT, FLAP_COMMAND, STATE, EVENTS, CLOCK)
+# The recorder's progress: how many measurements of the open bag it has written. The plant
+# paces a lock-step run by it (at most RECORDER_LAG_STEPS ahead), so a recorder that gets
+# less CPU than the loop loses nothing; only the latest value counts.
+RECORDER_PROGRESS = Topic(
+    "/flutter/recorder_progress",
+    "std_msgs/msg/UInt64",
+    QosSpec(reliability="reliable", durability="volatile", depth=1),
+    recorded=False,
+)
+#: Steps the lock-step plant may run ahead of the recorder's written measurements: well inside
+#: the writers' history (LOOP_QOS depth), so no sample is dropped before the recorder has it.
+RECORDER_LAG_STEPS = LOOP_QOS.depth // 2
+
+CONTRACT = (MEASUREMENT, FLAP_COMMAND, STATE, EVENTS, CLOCK, RECORDER_PROGRESS)
 RECORDED = tuple(topic for topic in CONTRACT if topic.recorded)
 
 # ScenarioEvent.kind values the plant publishes.

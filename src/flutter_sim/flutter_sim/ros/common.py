@@ -119,6 +119,9 @@ def run_node(node_factory, argv=None):
     status -15 or a ``KeyboardInterrupt`` traceback. So this function first installs one
     Python handler for both signals that raises :class:`_TerminationSignal`, then calls
     ``rclpy.init`` (whose handlers chain to it); a second signal during clean-up is ignored.
+    A node class with an ``on_terminate()`` method (the plant) gets rclpy's SIGINT handler
+    only: SIGTERM leaves its context alive, and ``on_terminate`` runs before the node is
+    destroyed (the plant lets the recorder catch up there, with its writers still up).
     Node modules therefore import only rclpy at module level and build models in the node's
     constructor, which runs under those handlers.
     """
@@ -134,11 +137,16 @@ def run_node(node_factory, argv=None):
         import rclpy
         from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
         from rclpy.impl.implementation_singleton import rclpy_implementation
+        from rclpy.signals import SignalHandlerOptions
         from rclpy.utilities import remove_ros_args
 
         RCLError = rclpy_implementation.RCLError
         argv = list(sys.argv if argv is None else argv)
-        rclpy.init(args=argv)
+        # A node with ``on_terminate`` keeps its context on SIGTERM (rclpy handles SIGINT only):
+        # the signal reaches it as _TerminationSignal at its next wait's end (the loop nodes
+        # wait at most 10-100 ms), while its writers still work.
+        lingers = hasattr(node_factory, "on_terminate")
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.SIGINT if lingers else None)
         try:
             node = node_factory(remove_ros_args(argv)[1:])
             executor = SingleThreadedExecutor()
@@ -155,6 +163,11 @@ def run_node(node_factory, argv=None):
             return request.exit_status
         except ExternalShutdownException:
             return 0
+        except _TerminationSignal:
+            stopping = True
+            if lingers and node is not None and node.context.ok():  # SIGINT: rclpy shut it down
+                node.on_terminate()
+            raise
         except InputError as exc:
             stopping = True
             print(f"{os.path.basename(argv[0]) if argv else 'node'}: error: {exc}", file=sys.stderr)

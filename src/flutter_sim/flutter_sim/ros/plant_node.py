@@ -17,7 +17,10 @@ Modes
     commands until then, never past it); a step without its command by then is a missed
     deadline (counted, ``missed_step`` event, its cause tallied in ``miss_causes``). The process
     asks for SCHED_FIFO priority ``realtime_priority``, ``mlockall`` and the CPUs
-    ``realtime_cpus`` (the summary's ``realtime_setup`` says what the kernel granted).
+    ``realtime_cpus`` (the summary's ``realtime_setup`` says what the kernel granted). In
+    lock-step mode it asks for the same SCHED_FIFO priority, without ``mlockall``: the
+    kernel's real-time placement then runs plant and controller at once on a free CPU instead
+    of behind the recorder (``realtime_priority`` 0 leaves the policy alone in both modes).
 
 Simulation services (ROS 2 ``simulation_interfaces`` names and fields, in ``flutter_msgs``;
 names in :data:`flutter_sim.topics.SERVICES`): ``reset_simulation``, ``step_simulation``
@@ -70,6 +73,9 @@ UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 QUIT_FLUSH_NS = 100_000_000
 #: Longest a one-shot plant waits after its end event for the recorder to leave [s].
 LINGER_FOR_RECORDER_S = 10.0
+#: Longest a plant stopped by SIGTERM mid-run waits for the recorder to catch up [s] (within
+#: the launcher's stop grace).
+TERMINATE_LINGER_S = 1.0
 #: How long the playing loop runs before the executor gets a turn (services, timers) [ns].
 EXECUTOR_TURN_NS = 20_000_000
 #: Real time: the executor's turn is taken after a step's answer if this much time remains
@@ -121,6 +127,10 @@ class PlantNode(Node):
         self.command_sub = self.create_subscription(
             self.command_class, topics.FLAP_COMMAND.name, lambda msg: None,
             qos[topics.FLAP_COMMAND.name], callback_group=NeverExecuted())
+        # The recorder's progress, taken by the lock-step loop when it runs ahead (hold_for_recorder).
+        self.progress_sub = self.create_subscription(
+            topics.RECORDER_PROGRESS.message_class(), topics.RECORDER_PROGRESS.name, lambda msg: None,
+            qos[topics.RECORDER_PROGRESS.name], callback_group=NeverExecuted())
         self.create_simulation_services()
 
         # Preallocated messages and statistics: per step only numbers change, nothing grows.
@@ -157,6 +167,10 @@ class PlantNode(Node):
         # Until its peers are there the plant is "loading" (the standard's LOADING_WORLD).
         self.sim_state = self.SimulationState.STATE_LOADING_WORLD
         self.commands_wait = SubscriptionWait(self, self.command_sub, with_publisher=True)
+        self.progress_wait = SubscriptionWait(self, self.progress_sub)
+        self.recorder_paced = False     # this run has a recorder that publishes its progress
+        self.recorded_steps = 0         # measurements of this run the recorder has written
+        self.recorder_hold_ns = 0       # lock-step time spent waiting for the recorder
         self.intruders = {}             # GID -> "node namespace/name" of rejected publishers
         # Wall-clock times [s since the epoch] of the run's phases, for the launcher's breakdown
         # of a run's wall time: scenario built, first step published, end event out.
@@ -218,13 +232,19 @@ class PlantNode(Node):
             return
         self.destroy_timer(self.discovery_timer)
         self.discovery_timer = None
+        priority = self.get_parameter("realtime_priority").value
         if self.mode == REALTIME:
             cpus = [cpu for cpu in self.get_parameter("realtime_cpus").value if cpu >= 0]
-            self.realtime_setup = configure_realtime(self.get_parameter("realtime_priority").value,
-                                                     cpus or self.cpus)
+            self.realtime_setup = configure_realtime(priority, cpus or self.cpus)
             refused = {key: value for key, value in self.realtime_setup.items() if value.startswith("refused")}
             if refused:  # said once, here; the summary repeats it
                 self.get_logger().warning(f"real-time set-up refused by the kernel: {refused}")
+        else:
+            # Lock-step at SCHED_FIFO too: the kernel then puts each woken loop thread on a CPU
+            # at once (preempting the recorder) instead of queueing it behind the recorder or
+            # the waker. No memory lock (about 1 s at the start, and no deadline to protect);
+            # a refusal changes only the speed, so it is left to the summary.
+            self.realtime_setup = configure_realtime(priority, lock_memory=False)
         self.sim_state = self.SimulationState.STATE_STOPPED
         if self.autostart:
             self.begin_run()
@@ -247,6 +267,8 @@ class PlantNode(Node):
         self.publish_event(topics.EVENT_CONTROLLER_PINNED, 0,
                            f"controller_gid={','.join(gid.hex() for gid in controller) or 'none'} "
                            f"publisher={','.join(controller.values()) or 'none'}")
+        self.recorder_paced = self.mode == LOCKSTEP and self.progress_sub.get_publisher_count() > 0
+        self.recorded_steps = self.recorder_hold_ns = 0
         self.t0_ns = time.monotonic_ns()
         self.timeline["started"] = time.time()
         self.publish_step()
@@ -306,9 +328,35 @@ class PlantNode(Node):
         if self.k == 1000:
             self.rss_after_start, self.blocks_after_start = _memory_sample()
         if self.k < self.n_steps:
+            if self.recorder_paced and self.k - self.recorded_steps > topics.RECORDER_LAG_STEPS:
+                self.hold_for_recorder()
             self.publish_step()
         else:
             self.end_run()
+
+    def hold_for_recorder(self):
+        """Lock-step flow control: step k goes out once the recorder has written all but
+        :data:`flutter_sim.topics.RECORDER_LAG_STEPS` of the measurements before it. A loop
+        given more CPU than the recorder (SCHED_FIFO) would otherwise outrun it until the
+        writers' history drops samples it has not received. A recorder silent for
+        ``step_timeout_s`` no longer paces the run (the launcher sees a recorder that died)."""
+        started_ns = time.monotonic_ns()
+        give_up_ns = started_ns + self.step_timeout_ns
+        while True:
+            taken = self.progress_wait.take()
+            if taken is not None:
+                self.recorded_steps = taken[0].data
+                if self.k - self.recorded_steps <= topics.RECORDER_LAG_STEPS:
+                    break
+                continue
+            now_ns = time.monotonic_ns()
+            if now_ns >= give_up_ns:
+                self.recorder_paced = False
+                self.get_logger().warning(f"recorder silent for {self.step_timeout_ns / 1e9:g} s at step "
+                                          f"{self.k}: no longer pacing the run by it")
+                break
+            self.progress_wait.wait(min(LOCKSTEP_POLL_NS, give_up_ns - now_ns))
+        self.recorder_hold_ns += time.monotonic_ns() - started_ns
 
     def handle_command(self, data, publisher_gid, received_ns, source_ns):
         """One received command (its CDR bytes and publisher, :meth:`SubscriptionWait.take_raw`):
@@ -482,7 +530,7 @@ class PlantNode(Node):
     def spin(self, executor):
         """The node's loop (see :func:`flutter_sim.ros.common.run_node`): steps while playing,
         the executor (discovery timer, services) between slices of steps and while idle."""
-        with self.gc_watch, self.commands_wait:
+        with self.gc_watch, self.commands_wait, self.progress_wait:
             while True:
                 if self.sim_state == self.SimulationState.STATE_PLAYING:
                     self.run_steps(self.n_steps, EXECUTOR_TURN_NS)
@@ -530,6 +578,9 @@ class PlantNode(Node):
             "first_missed_steps": list(self.first_missed_steps),
             "gc_collections": self.gc_watch.collections,
             "realtime_setup": self.realtime_setup,
+            # Lock-step: whether the recorder paced the run, and the time spent waiting for it.
+            "recorder_paced": self.recorder_paced,
+            "recorder_hold_s": self.recorder_hold_ns * 1e-9,
             "cpu_affinity": self.affinity,
             # Resident memory from step 1000 to the last step: flat if nothing grows with the steps.
             "rss_growth_bytes": None if self.rss_after_start is None else self.rss_at_end - self.rss_after_start,
@@ -582,6 +633,22 @@ class PlantNode(Node):
             self.rss_at_end, self.blocks_at_end = _memory_sample()
             self.write_summary()
         super().destroy_node()
+
+    def on_terminate(self):
+        """SIGTERM mid-run (:func:`flutter_sim.ros.common.run_node` keeps the context for this):
+        wait, at most :data:`TERMINATE_LINGER_S`, until the recorder has written every
+        measurement sent, so the bag holds a whole prefix of the run: a recorder that ran
+        behind the loop has samples in flight that a writer gone at once would take along."""
+        if not self.run_started or self.ended or self.progress_sub.get_publisher_count() == 0:
+            return
+        give_up_ns = time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9)
+        with SubscriptionWait(self, self.progress_sub) as progress:
+            while self.recorded_steps < self.k + 1 and time.monotonic_ns() < give_up_ns:
+                taken = progress.take()
+                if taken is None:
+                    progress.wait(min(LOCKSTEP_POLL_NS, give_up_ns - time.monotonic_ns()))
+                else:
+                    self.recorded_steps = taken[0].data
 
     def controller_lost(self):
         """The controller this one-shot run started with has left the graph (its process ended

@@ -116,7 +116,11 @@ class RecorderNode(Node):
         self._commands_before_start = []
         self.foreign_commands = 0
         self.foreign_events = 0
-        self.create_timer(take_period_s, lambda: self._guarded(self._take_all))
+        self.progress = topics.RECORDER_PROGRESS.message_class()()
+        self.progress_pub = self.create_publisher(type(self.progress), topics.RECORDER_PROGRESS.name,
+                                                  topics.RECORDER_PROGRESS.qos.to_rclpy())
+        self.measurements_written = 0
+        self.create_timer(take_period_s, lambda: self._guarded(self._take_and_report))
         self.create_timer(flush_period_s, lambda: self.bag is not None and self._guarded(self.bag.flush))
         if self.ready_file:
             self.ready_timer = self.create_timer(0.002, self._check_ready)
@@ -132,6 +136,7 @@ class RecorderNode(Node):
         self.bag = BagWriter(bag_dir, custom_data=custom_data, chunk_bytes=self.chunk_bytes)
         self.expected = self.end_deadline_ns = None
         self.controller_gids, self._commands_before_start = None, []
+        self.measurements_written = 0
         self.get_logger().info(f"recording into {self.bag.path}")
 
     def _guarded(self, write):
@@ -170,6 +175,14 @@ class RecorderNode(Node):
                 file.write("ready\n")
             os.replace(self.ready_file + ".tmp", self.ready_file)
 
+    def _take_and_report(self):
+        """The take timer: write what arrived, then tell the plant how far the bag is (it paces
+        a lock-step run by it; not from the clean-up, whose context may be gone)."""
+        self._take_all()
+        if self.measurements_written != self.progress.data:
+            self.progress.data = self.measurements_written
+            self.progress_pub.publish(self.progress)
+
     def _take_all(self):
         """Take every message the subscriptions hold; write them in receive-time order."""
         batch = []
@@ -202,6 +215,8 @@ class RecorderNode(Node):
         if not self.bag.has_topic(topic.name):
             self.bag.add_topic(topic.name, topic.type_name, self._offered_qos(topic))
         self.bag.write(topic.name, data, received_ns, sent_ns)
+        if topic is topics.MEASUREMENT:
+            self.measurements_written += 1
         if self.live is not None:
             self.live.forward(topic.name, data, received_ns)
 
