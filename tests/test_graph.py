@@ -210,13 +210,14 @@ def test_lockstep_bag_equals_offline_simulation_and_repeats_exactly(graph_run):
 
 
 def test_lockstep_plant_waits_for_a_slow_recorder_and_the_bag_stays_whole(bag_root):
-    # The recorder writes only every 0.4 s: unpaced, the plant would run the 1,000 steps far
-    # ahead of it (a few thousand steps per second); paced, it holds at RECORDER_LAG_STEPS.
-    scenario = SCENARIO.with_changes(duration_s=1.0)
+    # The recorder writes only every 0.4 s: unpaced, the plant would run the 2,000 steps far
+    # ahead of it (a few thousand steps per second); paced, it holds at RECORDER_LAG_STEPS
+    # until each take, three times (0-0.4 s, then about 0.3 s each).
+    scenario = SCENARIO.with_changes(duration_s=2.0)
     summary = run_scenario(scenario, str(bag_root / "slow_recorder"), controller={"controller": "lqg"},
                            recorder={"take_period_s": 0.4})
     assert summary["recorder_paced"] is True
-    assert summary["recorder_hold_s"] > 0.2, summary["recorder_hold_s"]
+    assert summary["recorder_hold_s"] > 0.4, summary["recorder_hold_s"]
     states, measurements, commands, steps = trajectory(read_bag(summary["bag"]))
     assert steps == list(range(scenario.n_steps)) and len(measurements) == scenario.n_steps
 

@@ -44,6 +44,7 @@ steps, rejected commands, wall time, measurement-to-command latency percentiles,
 
 Run: ``python -m flutter_sim.ros.plant_node --ros-args --params-file plant.yaml``.
 """
+import contextlib
 import json
 import os
 import sys
@@ -127,10 +128,12 @@ class PlantNode(Node):
         self.command_sub = self.create_subscription(
             self.command_class, topics.FLAP_COMMAND.name, lambda msg: None,
             qos[topics.FLAP_COMMAND.name], callback_group=NeverExecuted())
-        # The recorder's progress, taken by the lock-step loop when it runs ahead (hold_for_recorder).
-        self.progress_sub = self.create_subscription(
+        # The recorder's progress, taken by the lock-step loop when it runs ahead (hold_for_recorder)
+        # and when stopped mid-run (on_terminate). Lock-step only: at 1 kHz the recorder keeps up,
+        # and its 200 messages/s would wake the real-time plant's receive thread for nothing.
+        self.progress_sub = (self.create_subscription(
             topics.RECORDER_PROGRESS.message_class(), topics.RECORDER_PROGRESS.name, lambda msg: None,
-            qos[topics.RECORDER_PROGRESS.name], callback_group=NeverExecuted())
+            qos[topics.RECORDER_PROGRESS.name], callback_group=NeverExecuted()) if self.mode == LOCKSTEP else None)
         self.create_simulation_services()
 
         # Preallocated messages and statistics: per step only numbers change, nothing grows.
@@ -167,7 +170,8 @@ class PlantNode(Node):
         # Until its peers are there the plant is "loading" (the standard's LOADING_WORLD).
         self.sim_state = self.SimulationState.STATE_LOADING_WORLD
         self.commands_wait = SubscriptionWait(self, self.command_sub, with_publisher=True)
-        self.progress_wait = SubscriptionWait(self, self.progress_sub)
+        self.progress_wait = (SubscriptionWait(self, self.progress_sub) if self.progress_sub is not None
+                              else contextlib.nullcontext())
         self.recorder_paced = False     # this run has a recorder that publishes its progress
         self.recorded_steps = 0         # measurements of this run the recorder has written
         self.recorder_hold_ns = 0       # lock-step time spent waiting for the recorder
@@ -267,7 +271,7 @@ class PlantNode(Node):
         self.publish_event(topics.EVENT_CONTROLLER_PINNED, 0,
                            f"controller_gid={','.join(gid.hex() for gid in controller) or 'none'} "
                            f"publisher={','.join(controller.values()) or 'none'}")
-        self.recorder_paced = self.mode == LOCKSTEP and self.progress_sub.get_publisher_count() > 0
+        self.recorder_paced = self.progress_sub is not None and self.progress_sub.get_publisher_count() > 0
         self.recorded_steps = self.recorder_hold_ns = 0
         self.t0_ns = time.monotonic_ns()
         self.timeline["started"] = time.time()
@@ -639,7 +643,7 @@ class PlantNode(Node):
         wait, at most :data:`TERMINATE_LINGER_S`, until the recorder has written every
         measurement sent, so the bag holds a whole prefix of the run: a recorder that ran
         behind the loop has samples in flight that a writer gone at once would take along."""
-        if not self.run_started or self.ended or self.progress_sub.get_publisher_count() == 0:
+        if not (self.run_started and not self.ended and self.recorder_paced):
             return
         give_up_ns = time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9)
         with SubscriptionWait(self, self.progress_sub) as progress:
