@@ -345,22 +345,26 @@ class PlantNode(Node):
         writers' history drops samples it has not received. A recorder silent for
         ``step_timeout_s`` no longer paces the run (the launcher sees a recorder that died)."""
         started_ns = time.monotonic_ns()
-        give_up_ns = started_ns + self.step_timeout_ns
-        while True:
-            taken = self.progress_wait.take()
+        if not self.await_recorder(self.progress_wait, self.k - topics.RECORDER_LAG_STEPS,
+                                   started_ns + self.step_timeout_ns):
+            self.recorder_paced = False
+            self.get_logger().warning(f"recorder silent for {self.step_timeout_ns / 1e9:g} s at step "
+                                      f"{self.k}: no longer pacing the run by it")
+        self.recorder_hold_ns += time.monotonic_ns() - started_ns
+
+    def await_recorder(self, progress, measurements, give_up_ns):
+        """Take the recorder's progress (`progress`, a :class:`SubscriptionWait`) until it has
+        written `measurements` measurements of this run; False if `give_up_ns` came first."""
+        while self.recorded_steps < measurements:
+            taken = progress.take()
             if taken is not None:
                 self.recorded_steps = taken[0].data
-                if self.k - self.recorded_steps <= topics.RECORDER_LAG_STEPS:
-                    break
                 continue
             now_ns = time.monotonic_ns()
             if now_ns >= give_up_ns:
-                self.recorder_paced = False
-                self.get_logger().warning(f"recorder silent for {self.step_timeout_ns / 1e9:g} s at step "
-                                          f"{self.k}: no longer pacing the run by it")
-                break
-            self.progress_wait.wait(min(LOCKSTEP_POLL_NS, give_up_ns - now_ns))
-        self.recorder_hold_ns += time.monotonic_ns() - started_ns
+                return False
+            progress.wait(min(LOCKSTEP_POLL_NS, give_up_ns - now_ns))
+        return True
 
     def handle_command(self, data, publisher_gid, received_ns, source_ns):
         """One received command (its CDR bytes and publisher, :meth:`SubscriptionWait.take_raw`):
@@ -645,14 +649,8 @@ class PlantNode(Node):
         behind the loop has samples in flight that a writer gone at once would take along."""
         if not (self.run_started and not self.ended and self.recorder_paced):
             return
-        give_up_ns = time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9)
-        with SubscriptionWait(self, self.progress_sub) as progress:
-            while self.recorded_steps < self.k + 1 and time.monotonic_ns() < give_up_ns:
-                taken = progress.take()
-                if taken is None:
-                    progress.wait(min(LOCKSTEP_POLL_NS, give_up_ns - time.monotonic_ns()))
-                else:
-                    self.recorded_steps = taken[0].data
+        with SubscriptionWait(self, self.progress_sub) as progress:  # the loop's closed with spin
+            self.await_recorder(progress, self.k + 1, time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9))
 
     def controller_lost(self):
         """The controller this one-shot run started with has left the graph (its process ended
