@@ -107,7 +107,8 @@ if role == "pong":
     while pub.get_subscription_count() < 1:
         executor.spin_once(timeout_sec=0.01)
     sub = node.create_subscription(Measurement, topics.MEASUREMENT.name, on_ping, qos)
-    configure_realtime(priority, lock_memory=False)  # as the graph's lock-step nodes (0: nothing)
+    if priority:  # as the graph's lock-step nodes; the baseline (0) as it always ran
+        configure_realtime(priority, lock_memory=False)
     try:
         serve(sub, on_ping)
     except BaseException:
@@ -127,7 +128,8 @@ else:
     sub = node.create_subscription(Command, topics.FLAP_COMMAND.name, on_pong, qos)
     while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
         executor.spin_once(timeout_sec=0.01)
-    configure_realtime(priority, lock_memory=False)
+    if priority:
+        configure_realtime(priority, lock_memory=False)
     time.sleep(0.2)
     start = time.monotonic()
     stop_at = start + budget_s  # under heavy load a round trip can take 50 ms: bounded

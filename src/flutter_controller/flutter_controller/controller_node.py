@@ -38,7 +38,7 @@ from rclpy.serialization import deserialize_message
 
 from flutter_sim import topics
 from flutter_sim.ros.common import (
-    CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, LOCKSTEP, REALTIME, ShutdownRequested, check_mode, controller_spec,
+    CONTROLLER_DEFAULTS, CONTROLLER_FAILED_STATUS, REALTIME, ShutdownRequested, check_mode, controller_spec,
     end_process, lean_node_options, load_world_request, run_node, scenario_and_parameters, split_scenario_parameters,
 )
 from flutter_sim.ros.cdr import measurement_fields, pack_flap_command
@@ -59,7 +59,6 @@ class ControllerNode(Node):
 
         scenario, options = scenario_and_parameters(self, CONTROLLER_DEFAULTS)
         mode = check_mode(options["mode"], "flutter_controller")
-        self.sim_time_stamps = mode == LOCKSTEP
         self.realtime = mode == REALTIME
         self.realtime_priority = int(options["realtime_priority"])
         command_class = topics.FLAP_COMMAND.message_class()
@@ -188,7 +187,7 @@ class ControllerNode(Node):
         # A fresh array, as the offline simulation hands over: a controller may keep it.
         y = np.array(values)
         flap_angle = self.answer(step, y)
-        if not self.sim_time_stamps:
+        if self.realtime:  # wall-clock stamps; lock-step keeps the measurement's (simulation) time
             stamp_sec, stamp_nanosec = divmod(time.time_ns(), 1_000_000_000)
         # CDR bytes (cdr.pack_flap_command: about 4 us, a message object 12-13 us).
         self.command_pub.publish(pack_flap_command(step, flap_angle, stamp_sec, stamp_nanosec, self.controller_name))

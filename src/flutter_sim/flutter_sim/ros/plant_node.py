@@ -44,7 +44,6 @@ steps, rejected commands, wall time, measurement-to-command latency percentiles,
 
 Run: ``python -m flutter_sim.ros.plant_node --ros-args --params-file plant.yaml``.
 """
-import contextlib
 import json
 import os
 import sys
@@ -170,8 +169,8 @@ class PlantNode(Node):
         # Until its peers are there the plant is "loading" (the standard's LOADING_WORLD).
         self.sim_state = self.SimulationState.STATE_LOADING_WORLD
         self.commands_wait = SubscriptionWait(self, self.command_sub, with_publisher=True)
-        self.progress_wait = (SubscriptionWait(self, self.progress_sub) if self.progress_sub is not None
-                              else contextlib.nullcontext())
+        # Open until the node is destroyed: on_terminate takes from it after the loop has ended.
+        self.progress_wait = SubscriptionWait(self, self.progress_sub) if self.progress_sub is not None else None
         self.recorder_paced = False     # this run has a recorder that publishes its progress
         self.recorded_steps = 0         # measurements of this run the recorder has written
         self.recorder_hold_ns = 0       # lock-step time spent waiting for the recorder
@@ -538,7 +537,7 @@ class PlantNode(Node):
     def spin(self, executor):
         """The node's loop (see :func:`flutter_sim.ros.common.run_node`): steps while playing,
         the executor (discovery timer, services) between slices of steps and while idle."""
-        with self.gc_watch, self.commands_wait, self.progress_wait:
+        with self.gc_watch, self.commands_wait:
             while True:
                 if self.sim_state == self.SimulationState.STATE_PLAYING:
                     self.run_steps(self.n_steps, EXECUTOR_TURN_NS)
@@ -640,6 +639,8 @@ class PlantNode(Node):
             self.stop_loop_clock()
             self.rss_at_end, self.blocks_at_end = _memory_sample()
             self.write_summary()
+        if self.progress_wait is not None:
+            self.progress_wait.close()
         super().destroy_node()
 
     def on_terminate(self):
@@ -649,8 +650,7 @@ class PlantNode(Node):
         behind the loop has samples in flight that a writer gone at once would take along."""
         if not (self.run_started and not self.ended and self.recorder_paced):
             return
-        with SubscriptionWait(self, self.progress_sub) as progress:  # the loop's closed with spin
-            self.await_recorder(progress, self.k + 1, time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9))
+        self.await_recorder(self.progress_wait, self.k + 1, time.monotonic_ns() + int(TERMINATE_LINGER_S * 1e9))
 
     def controller_lost(self):
         """The controller this one-shot run started with has left the graph (its process ended
