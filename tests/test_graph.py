@@ -449,6 +449,40 @@ def test_realtime_mode_steps_on_the_wall_clock_and_counts_missed_deadlines(graph
     assert summary["latency_us"]["p50"] > 0
 
 
+def test_realtime_states_follow_from_the_commands_the_plant_held(graph_run):
+    # A real-time step k holds the answer to k when it came in time (the plant steps as soon as
+    # it is accepted, before the deadline: PlantNode.step_ahead), else the command held at the
+    # deadline, an answer to an earlier step. Each recorded truth x_{k+1} must follow from x_k
+    # under exactly that command, with the offline plant's arithmetic and noise draws.
+    import copy
+
+    from flutter_sim.scenario import build_plant
+
+    summary, bag = graph_run("realtime_replay", SHORT, mode="realtime")
+    states, measurements, _, _ = trajectory(bag)
+    n = SHORT.n_steps
+    assert len(states) == len(measurements) == n
+    answers = {m.step: m.flap_angle for _, m in bag["/flutter/flap_command"]}
+    missed = {int(m.detail.split()[0].removeprefix("step=")) for m in events(bag, "missed_step")}
+    assert len(missed) == summary["missed_steps"]
+    plant = build_plant(SHORT)
+    plant.reset()
+    last_in_time = -1
+    for k in range(n - 1):
+        assert np.max(np.abs(plant.state - states[k])) <= 1e-12, f"step {k}"
+        assert np.max(np.abs(plant.measure() - measurements[k])) <= 1e-12, f"step {k}"
+        if k in missed:  # held: the newest earlier answer in by the deadline (0 before any)
+            candidates = [answers[j] for j in range(k - 1, last_in_time - 1, -1) if j in answers] or [0.0]
+        else:
+            candidates, last_in_time = [answers[k]], k
+        following = [copy.deepcopy(plant) for _ in candidates]
+        for candidate, command in zip(following, candidates):
+            candidate.step(command)
+        matching = [candidate for candidate in following if np.max(np.abs(candidate.state - states[k + 1])) <= 1e-12]
+        assert matching, f"x_{k + 1} follows from none of the commands {candidates} (step {k}, missed {k in missed})"
+        plant = matching[0]
+
+
 def _alive(pid):
     try:
         with open(f"/proc/{pid}/stat") as file:

@@ -55,14 +55,35 @@ def test_configure_realtime_reports_what_the_kernel_granted_or_refused():
     # In a child: the test process itself must not become SCHED_FIFO.
     script = ("import json, os; from flutter_sim.ros.realtime import configure_realtime; "
               "print(json.dumps(configure_realtime(priority=1, cpus=sorted(os.sched_getaffinity(0)), "
-              "lock_memory=True)))")
+              "lock_memory=True, idle_latency_us=0)))")
     output = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
                             env={"PYTHONPATH": ":".join(sys.path)}).stdout
     report = json.loads(output)
-    for key in ("sched_fifo", "mlockall", "affinity"):
+    for key in ("sched_fifo", "mlockall", "affinity", "idle_latency"):
         assert report[key].startswith(("granted", "refused: E")), report
     assert report["gc"].startswith("frozen")
     assert report["heap_reserve"].startswith("2 MiB")
+
+
+def test_request_idle_latency_writes_a_native_32_bit_integer_and_holds_the_file_open(tmp_path):
+    import os
+    import struct
+
+    from flutter_sim.ros.realtime import request_idle_latency
+
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    fd, report = request_idle_latency(0, path=str(device))
+    try:
+        assert report == "granted 0 us (idle CPUs poll)"
+        os.fstat(fd)   # still open: the kernel holds the request only as long as the file is
+        assert struct.unpack("=i", device.read_bytes()) == (0,)
+    finally:
+        os.close(fd)
+    fd, report = request_idle_latency(20, path=str(device))
+    os.close(fd)
+    assert report == "granted 20 us" and struct.unpack("=i", device.read_bytes()[:4]) == (20,)
+    assert request_idle_latency(0, path=str(tmp_path / "missing")) == (None, "refused: ENOENT (No such file or directory)")
 
 
 def _arenas_before_and_after_retaining_small_objects(reserve):

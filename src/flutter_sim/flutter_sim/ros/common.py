@@ -42,6 +42,7 @@ PLANT_DEFAULTS = {
     "summary_file": "",
     "realtime_priority": 80,
     "realtime_cpus": [-1],   # -1: leave the CPU affinity alone (a ROS integer array cannot be empty)
+    "realtime_idle_latency_us": -1,  # realtime.request_idle_latency in real time (0: idle CPUs poll); -1: idle states left alone
     "cpu_affinity": "none",  # realtime.loop_cpus ("auto": plant and controller on one CPU, the recorder on the others)
 }
 #: The controller node's own parameters and their defaults (besides the scenario fields).

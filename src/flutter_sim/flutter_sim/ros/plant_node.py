@@ -16,8 +16,11 @@ Modes
     ``realtime``: step k ends at its wall-clock deadline t0 + (k + 1) dt (the loop waits for
     commands until then, never past it); a step without its command by then is a missed
     deadline (counted, ``missed_step`` event, its cause tallied in ``miss_causes``). The process
-    asks for SCHED_FIFO priority ``realtime_priority``, ``mlockall`` and the CPUs
-    ``realtime_cpus`` (the summary's ``realtime_setup`` says what the kernel granted). In
+    asks for SCHED_FIFO priority ``realtime_priority``, ``mlockall``, the CPUs
+    ``realtime_cpus`` and, with ``realtime_idle_latency_us`` >= 0, that idle CPUs wake within
+    that many microseconds (0: they poll instead of halting; -1, the default, leaves the
+    machine's idle states alone; :func:`flutter_sim.ros.realtime.request_idle_latency`). The
+    summary's ``realtime_setup`` says what the kernel granted. In
     lock-step mode it asks for the same SCHED_FIFO priority, without ``mlockall``: the
     kernel's real-time placement then runs plant and controller at once on a free CPU instead
     of behind the recorder (``realtime_priority`` 0 leaves the policy alone in both modes).
@@ -143,6 +146,7 @@ class PlantNode(Node):
         self.sent = StepClock()
         self.latency = LatencyHistogram()
         self.wake_lateness = LatencyHistogram()
+        self.send_lateness = LatencyHistogram()  # real time: measurement k out after t0 + k dt
         self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
         self._unexplained_misses = {}   # step -> None until its late command explains it (real time)
         self.first_missed_steps = []    # at most LISTED_MISSES
@@ -158,6 +162,8 @@ class PlantNode(Node):
         self.k = 0                      # step whose measurement is out, awaiting its command
         self.run_started = False        # the current run's start event and measurement 0 are out
         self.state_pending = False      # real time: step k's state goes out once it is answered
+        self.stepped_ahead = False      # real time: the plant is at k+1 already (step k answered)
+        self.next_measurement = None    # ... and this is step k+1's measurement (None: the end)
         self.ended = False
         self.loop_wall_ns = 0           # time spent stepping (playing or stepping by service)
         self._loop_time_from_ns = None
@@ -238,7 +244,9 @@ class PlantNode(Node):
         priority = self.get_parameter("realtime_priority").value
         if self.mode == REALTIME:
             cpus = [cpu for cpu in self.get_parameter("realtime_cpus").value if cpu >= 0]
-            self.realtime_setup = configure_realtime(priority, cpus or self.cpus)
+            idle_latency_us = int(self.get_parameter("realtime_idle_latency_us").value)
+            self.realtime_setup = configure_realtime(priority, cpus or self.cpus,
+                                                     idle_latency_us=None if idle_latency_us < 0 else idle_latency_us)
             refused = {key: value for key, value in self.realtime_setup.items() if value.startswith("refused")}
             if refused:  # said once, here; the summary repeats it
                 self.get_logger().warning(f"real-time set-up refused by the kernel: {refused}")
@@ -281,7 +289,9 @@ class PlantNode(Node):
         """Set a builtin_interfaces/Time to the simulation time k dt."""
         time_msg.sec, time_msg.nanosec = divmod(k * self.dt_ns, 1_000_000_000)
 
-    def publish_step(self):
+    def publish_step(self, measured=None):
+        """Publish step k: the measurement (`measured`, (plunge, pitch, flap), computed ahead
+        in real time; None: measured now), then, in lock-step, the truth and ``/clock``."""
         k = self.k
         if k == self.plant.perturbation_step and self.scenario.pitch_rate_deg_s != 0.0:
             self.publish_event(topics.EVENT_PERTURBATION, k, f"pitch_rate_deg_s={self.scenario.pitch_rate_deg_s!r}")
@@ -294,10 +304,13 @@ class PlantNode(Node):
             self.stamp(stamp, k)
         else:  # flutter_msgs: real-time samples carry the wall-clock time
             stamp.sec, stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        plunge, pitch, flap = self.plant.measure().tolist()
+        plunge, pitch, flap = self.plant.measure().tolist() if measured is None else measured
         data = pack_measurement(k, plunge, pitch, flap, stamp.sec, stamp.nanosec)
         self.commands.begin_step(k)
-        self.sent.mark(k)
+        sent_ns = time.monotonic_ns()
+        self.sent.mark(k, sent_ns)
+        if self.mode == REALTIME and k > 0:
+            self.send_lateness.record(sent_ns - (self.t0_ns + k * self.dt_ns))
         self.measurement_pub.publish(data)
         self.step_deadline_ns = time.monotonic_ns() + self.step_timeout_ns
         self.state_pending = True
@@ -320,20 +333,40 @@ class PlantNode(Node):
             self.stamp(self.clock.clock, k)
             self.clock_pub.publish(self.clock)
 
-    def advance(self):
-        """Apply the held command over [k, k+1]; publish step k+1 or end the scenario."""
+    def step_plant(self):
+        """Apply the held command over [k, k+1] (the plant is then at k+1); the measurement
+        of step k+1, (plunge, pitch, flap), or None when k+1 is the end. The random draws come
+        in the same order whenever it runs: the values do not depend on when."""
         commanded = self.commands.command
         applied = self.plant.step(commanded)
         if applied != commanded:
             self.publish_event(topics.EVENT_COMMAND_LIMITED, self.k,
                                f"step={self.k} flap_angle={commanded!r} applied={applied!r}")
+        return self.plant.measure().tolist() if self.k + 1 < self.n_steps else None
+
+    def step_ahead(self):
+        """Real time, once step k's answer is accepted: the command over [k, k+1] is final (a
+        late answer to an older step is older than it, an answer to k+1 is refused as future;
+        after a refused, non-finite answer a late one could still replace the held command, so
+        then the plant steps at the deadline as before). So the plant steps now, while it waits
+        for the deadline, and at the deadline only sends step k+1's measurement: the step's
+        model and noise (70-140 us) are off the loop's critical path."""
+        if not self.stepped_ahead:
+            self.next_measurement = self.step_plant()
+            self.stepped_ahead = True
+
+    def advance(self):
+        """Apply the held command over [k, k+1] (unless :meth:`step_ahead` did); publish step
+        k+1 or end the scenario."""
+        measured = self.next_measurement if self.stepped_ahead else self.step_plant()
+        self.stepped_ahead, self.next_measurement = False, None
         self.k += 1
         if self.k == 1000:
             self.rss_after_start, self.blocks_after_start = _memory_sample()
         if self.k < self.n_steps:
             if self.recorder_paced and self.k - self.recorded_steps > topics.RECORDER_LAG_STEPS:
                 self.hold_for_recorder()
-            self.publish_step()
+            self.publish_step(measured)
         else:
             self.end_run()
 
@@ -482,10 +515,11 @@ class PlantNode(Node):
     def run_realtime(self, last_step, until_ns):
         """Real-time steps. Step k's measurement is out when its loop starts; the loop takes
         commands until the deadline t0 + (k + 1) dt. Between the measurement and the answer the
-        plant does nothing else: the state of step k goes out once the answer is in (or at the
-        deadline), and the executor's turn (about 200 us of Python) is taken after the answer
-        too, when at least :data:`TURN_SLACK_NS` remain before the deadline (else after the step,
-        at the latest :data:`TURN_OVERDUE_NS` after it was due)."""
+        plant does nothing else: once the answer is in, the state of step k goes out (else at
+        the deadline) and the plant steps to k+1 (:meth:`step_ahead`); the executor's turn
+        (about 200 us of Python) is taken after that too, when at least :data:`TURN_SLACK_NS`
+        remain before the deadline (else after the step, at the latest :data:`TURN_OVERDUE_NS`
+        after it was due)."""
         commands, wait, dt_ns = self.commands, self.commands_wait, self.dt_ns
         self._wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
         while self.k < last_step and not self.ended:
@@ -499,6 +533,8 @@ class PlantNode(Node):
                     if commands.answered:
                         if self.state_pending:
                             self.publish_state()
+                        if commands.command_step == self.k:  # accepted: held over [k, k+1] whatever comes
+                            self.step_ahead()
                         if time.monotonic_ns() > until_ns and deadline_ns - time.monotonic_ns() > TURN_SLACK_NS:
                             return  # the executor's turn now; the next call goes on with this step
                     continue
@@ -581,6 +617,7 @@ class PlantNode(Node):
             "v_star": self.v_star,
             "latency_us": self.latency.summary_us(),
             "wake_lateness_us": self.wake_lateness.summary_us() if self.mode == REALTIME else None,
+            "send_lateness_us": self.send_lateness.summary_us() if self.mode == REALTIME else None,
             "miss_causes": miss_causes if self.mode == REALTIME else None,
             "first_missed_steps": list(self.first_missed_steps),
             "gc_collections": self.gc_watch.collections,
@@ -677,6 +714,7 @@ class PlantNode(Node):
         self.sent.reset()
         self.latency.reset()
         self.wake_lateness.reset()
+        self.send_lateness.reset()
         self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
         self._unexplained_misses.clear()
         self.first_missed_steps.clear()
@@ -686,6 +724,7 @@ class PlantNode(Node):
         self.k = 0
         self.run_started = False
         self.state_pending = False
+        self.stepped_ahead, self.next_measurement = False, None
         self.ended = False
         if announce:
             self.publish_event(topics.EVENT_RESET, 0, "step=0")

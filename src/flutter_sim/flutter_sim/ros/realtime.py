@@ -14,6 +14,7 @@ import ctypes
 import errno
 import gc
 import os
+import struct
 import time
 
 import numpy as np
@@ -53,7 +54,49 @@ def _refusal(exc):
     return f"refused: {errno.errorcode.get(exc.errno, exc.errno)} ({os.strerror(exc.errno)})"
 
 
-def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
+#: The kernel's PM QoS device for the CPUs' wake-up latency: a request written to it holds while
+#: the file stays open (cyclictest's ``--latency``).
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+#: Requests made by :func:`configure_realtime`, open for the life of the process.
+_HELD_IDLE_LATENCY_REQUESTS = []
+
+
+def request_idle_latency(max_us, path=CPU_DMA_LATENCY):
+    """Ask the kernel to wake any idle CPU within `max_us` microseconds (PM QoS) for as long as
+    the returned file descriptor stays open (the kernel drops the request when it is closed, at
+    the latest when the process ends). 0: idle CPUs poll instead of halting.
+
+    Why: on a VM a halted vCPU is the hypervisor's to schedule again, and waking it (a timer, a
+    message's wake-up) cost 37-57 us at the median and up to 1.9 ms here
+    (``bench/bench_graph.py``'s ``timer_floor``); a polling vCPU woke in 21-32 us. The price: the
+    machine's CPUs never idle while the request holds.
+
+    Parameters
+    ----------
+    max_us : int
+        Largest wake-up latency allowed [us], >= 0.
+    path : str
+        The PM QoS device.
+
+    Returns
+    -------
+    (int or None, str)
+        The open file descriptor (None when refused) and the report, ``"granted ..."`` or
+        ``"refused: E..."`` (``ENOENT``: no such device; ``EACCES``: not root).
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        return None, _refusal(exc)
+    try:
+        os.write(fd, struct.pack("=i", int(max_us)))   # the device takes a native 32-bit integer
+    except OSError as exc:
+        os.close(fd)
+        return None, _refusal(exc)
+    return fd, f"granted {int(max_us)} us" + (" (idle CPUs poll)" if int(max_us) == 0 else "")
+
+
+def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True, idle_latency_us=None):
     """Ask the kernel for real-time scheduling of this process; report what it allowed.
 
     Call it once the process's threads exist (after the node is built): it sets every thread
@@ -67,13 +110,16 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
         CPUs to pin the process to (None: leave the affinity alone).
     lock_memory : bool
         ``mlockall(MCL_CURRENT | MCL_FUTURE)``.
+    idle_latency_us : int, optional
+        The CPUs' idle wake-up latency to hold for the rest of the process
+        (:func:`request_idle_latency`; None: the idle states are left alone).
 
     Returns
     -------
     dict
-        ``sched_fifo``, ``mlockall``, ``affinity``: ``"granted ..."``, ``"refused: ..."`` or
-        ``"not requested"``; ``gc``: what was done to the garbage collector; ``heap_reserve``:
-        see :func:`reserve_python_heap`.
+        ``sched_fifo``, ``mlockall``, ``affinity``, ``idle_latency``: ``"granted ..."``,
+        ``"refused: ..."`` or ``"not requested"``; ``gc``: what was done to the garbage
+        collector; ``heap_reserve``: see :func:`reserve_python_heap`.
     """
     report = {}
     # Everything slow first, at the normal policy: mlockall faults in every mapped page (a
@@ -96,6 +142,12 @@ def configure_realtime(priority=DEFAULT_PRIORITY, cpus=None, lock_memory=True):
     gc.collect()
     gc.freeze()
     report["gc"] = f"frozen {gc.get_freeze_count()} objects"
+    if idle_latency_us is None:
+        report["idle_latency"] = "not requested"
+    else:
+        fd, report["idle_latency"] = request_idle_latency(idle_latency_us)
+        if fd is not None:
+            _HELD_IDLE_LATENCY_REQUESTS.append(fd)
     # Scheduling policy and affinity are per thread on Linux: every thread of the process
     # (the middleware's receive and event threads too, which deliver the loop's messages).
     threads = [int(tid) for tid in os.listdir("/proc/self/task")]
