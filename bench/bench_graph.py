@@ -17,7 +17,7 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    that waits like the graph's nodes (``flutter_sim.ros.rclpy_adapter.SubscriptionWait``).
 2. ``realtime``: first what the numbers depend on besides our code (:func:`realtime_facts`:
    the kernel's preemption model, real-time throttling, the DDS writers' heartbeat period, the
-   kernel's DAMON memory monitors, whose CPU time each run reports).
+   kernel's DAMON memory monitors, whose CPU time each run reports, the CPUs' idle states).
    Then ``--realtime-s`` (60) seconds at 1 kHz with the recorder: missed
    deadlines, command latency p50/p99/max, the misses by cause (``timer``: the loop woke or
    published more than dt/2 late; ``gc``: a collection ran in the step; ``controller`` /
@@ -25,17 +25,24 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    number (misses that recur at a fixed period point at a periodic cause), the loop's wake
    lateness, plant memory growth over the run, what the kernel granted (SCHED_FIFO, mlockall). Then
    ``--realtime-bare-s`` seconds without the recorder ("nothing else running": the recorder's
-   share is the difference), and ``timer_floor``: one process per CPU, at the same time, doing
-   nothing but a SCHED_FIFO 1 kHz deadline wait for ``--timer-floor-s`` seconds, i.e. the
-   wake-up lateness this machine (kernel, hypervisor, other load) imposes on any loop, ours or
-   not; ``either_cpu_late_slots`` counts the milliseconds in which at least one CPU woke over
-   0.5 ms late (the loop needs both). Last, ``sentinels``: ``--realtime-sentinel-s`` (20)
-   seconds of the run with the recorder again, beside a SCHED_FIFO 99 sentinel on every CPU;
-   each missed step is the machine's when a sentinel, above every thread of ours, was held
-   over 0.2 ms in that step (:func:`sentinel_run`), else ours. With
-   ``--realtime-monitor-paused-s`` (root, default 0: off) the run with the recorder once more
+   share is the difference), ``ping_pong_1khz``: the bare rclpy ping-pong paced at 1 kHz for
+   ``--realtime-ping-pong-s`` (20) seconds, at the nodes' priorities with ``mlockall``, its
+   missed answers and round-trip latency (:func:`paced_ping_pong`: what any two-process rclpy
+   loop gets from the middleware and this machine), and ``timer_floor``: one process per CPU,
+   at the same time, doing nothing but a SCHED_FIFO 1 kHz deadline wait for
+   ``--timer-floor-s`` seconds, i.e. the wake-up lateness this machine (kernel, hypervisor,
+   other load) imposes on any loop, ours or not; ``either_cpu_late_slots`` counts the
+   milliseconds in which at least one CPU woke over 0.5 ms late (the loop needs both). Last, ``sentinels``: ``--realtime-sentinel-s`` (20)
+   seconds of the run with the recorder again, beside a SCHED_FIFO 99 sentinel on every CPU
+   (waking ``--realtime-sentinel-hz`` times a second, 1 kHz); each missed step is the machine's
+   when a sentinel, above every thread of ours, was held over 0.2 ms in that step
+   (:func:`sentinel_run`; at 2 kHz or more also from every second, fourth, ... wake alone),
+   else ours. With ``--realtime-monitor-paused-s`` (root, default 0: off) the run with the recorder once more
    while the DAMON monitors are paused (:func:`memory_monitors_paused`, restored after): their
-   share of the misses.
+   share of the misses. With ``--realtime-idle-poll-s`` (root, default 0: off) the timer floor
+   and the run with the recorder once more while the idle CPUs poll instead of halting (a PM
+   QoS request of 0 us, the plant's ``realtime_idle_latency_us``; ``cpu_idle`` in the facts says
+   how the machine idles otherwise).
 3. ``run_time``: one 1 s scenario from the command line to a finalized bag, as a user types
    it, cold (``scripts/flutter launch --duration 1``: three processes started; with the
    launcher's per-phase breakdown), against the same run on a graph already up
@@ -67,13 +74,14 @@ from flutter_sim import ros_runtime  # noqa: E402
 from flutter_sim.ros.common import CONTROLLER_DEFAULTS, PLANT_DEFAULTS  # noqa: E402
 
 PING_PONG_ROLE = """
-import sys, time
+import json, sys, time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from flutter_sim import topics
 from flutter_sim.ros.rclpy_adapter import SubscriptionWait
-from flutter_sim.ros.realtime import configure_realtime
+from flutter_sim.ros.realtime import LatencyHistogram, configure_realtime
 role, count, waiting, budget_s, priority = sys.argv[1], int(sys.argv[2]), sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
+lock_memory = len(sys.argv) > 6 and sys.argv[6] == "lock"   # as the real-time nodes (mlockall)
 rclpy.init()
 node = rclpy.create_node("bench_" + role)
 Measurement, Command = topics.MEASUREMENT.message_class(), topics.FLAP_COMMAND.message_class()
@@ -108,11 +116,45 @@ if role == "pong":
         executor.spin_once(timeout_sec=0.01)
     sub = node.create_subscription(Measurement, topics.MEASUREMENT.name, on_ping, qos)
     if priority:  # as the graph's lock-step nodes; the baseline (0) as it always ran
-        configure_realtime(priority, lock_memory=False)
+        configure_realtime(priority, lock_memory=lock_memory)
     try:
         serve(sub, on_ping)
     except BaseException:
         pass
+elif role == "paced_ping":
+    # The real-time loop without the plant and the controller: one ping every millisecond
+    # (count of them), each answer awaited until the next ping is due, as the plant awaits its command.
+    ping = Measurement()
+    pub = node.create_publisher(Measurement, topics.MEASUREMENT.name, qos)
+    sub = node.create_subscription(Command, topics.FLAP_COMMAND.name, lambda msg: None, qos)
+    while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+        executor.spin_once(timeout_sec=0.01)
+    configure_realtime(priority, lock_memory=lock_memory)
+    latency, missed, dt_ns = LatencyHistogram(), 0, 1_000_000
+    with SubscriptionWait(node, sub) as answers:
+        time.sleep(0.2)
+        start = time.monotonic_ns() + dt_ns
+        for k in range(count):
+            due = start + k * dt_ns
+            while (now := time.monotonic_ns()) < due:
+                time.sleep((due - now) * 1e-9)
+            ping.step = k
+            sent = time.monotonic_ns()
+            pub.publish(ping)
+            answered = False
+            while not answered:
+                taken = answers.take()
+                if taken is not None:
+                    answered = taken[0].step == k   # else a late answer to an earlier ping
+                    if answered:
+                        latency.record(time.monotonic_ns() - sent)
+                    continue
+                remaining = due + dt_ns - time.monotonic_ns()
+                if remaining <= 0:
+                    break
+                answers.wait(remaining)
+            missed += not answered
+    print(json.dumps({"pings": count, "missed": missed, "latency_us": latency.summary_us()}))
 else:
     ping = Measurement()
     pub = node.create_publisher(Measurement, topics.MEASUREMENT.name, qos)
@@ -167,19 +209,19 @@ TIMER_FLOOR = """
 import json, os, signal, sys, time
 from flutter_sim.ros.realtime import LatencyHistogram, configure_realtime
 duration_s, cpu, start, priority = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-late_wake_ns = int(sys.argv[5])
+late_wake_ns, idle_latency_us, dt_ns = int(sys.argv[5]), int(sys.argv[6]), int(sys.argv[7])
 stop = []
 signal.signal(signal.SIGTERM, lambda *args: stop.append(True))   # duration 0: until SIGTERM
-setup = configure_realtime(priority=priority, cpus=None if cpu < 0 else [cpu])
+setup = configure_realtime(priority=priority, cpus=None if cpu < 0 else [cpu],
+                           idle_latency_us=None if idle_latency_us < 0 else idle_latency_us)
 lateness = LatencyHistogram()
-dt_ns = 1_000_000
-late_slots = []   # 1 ms slots (from the common start) in which this CPU's wake came > dt/2 late
-late_wakes = []   # [Unix time the wake was due, lateness] [ns] of the wakes later than late_wake_ns
+late_slots = []   # periods (from the common start) in which this CPU's wake came > dt/2 late
+late_wakes = []   # [Unix time the wake was due, lateness [ns], wake number] of the wakes later than late_wake_ns
 wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
 while time.monotonic_ns() < start:
     time.sleep(0.001)
 k = 0
-while not stop and (duration_s == 0 or k < int(duration_s * 1000)):
+while not stop and (duration_s == 0 or k < int(duration_s * 1e9 / dt_ns)):
     deadline = start + (k + 1) * dt_ns
     while (now := time.monotonic_ns()) < deadline:
         time.sleep(max(deadline - now, 0) * 1e-9)
@@ -187,7 +229,7 @@ while not stop and (duration_s == 0 or k < int(duration_s * 1000)):
     if now - deadline > dt_ns // 2:
         late_slots.append(k)
     if now - deadline > late_wake_ns:
-        late_wakes.append([deadline + wall_minus_monotonic_ns, now - deadline])
+        late_wakes.append([deadline + wall_minus_monotonic_ns, now - deadline, k])
     k += 1
 print(json.dumps({"wakes": lateness.n, "later_than_half_dt": len(late_slots), "lateness_us": lateness.summary_us(),
                   "over_100_us": int(lateness.counts[100:].sum()), "over_200_us": int(lateness.counts[200:].sum()),
@@ -221,7 +263,21 @@ def realtime_facts():
     return {"kernel_preempt": preempt, "sched_rt_runtime_us": _read("/proc/sys/kernel/sched_rt_runtime_us"),
             "sched_rt_period_us": _read("/proc/sys/kernel/sched_rt_period_us"),
             "dds_writer_heartbeat_period_s": heartbeat_s if heartbeat_s is not None else "Fast DDS default (3 s)",
-            "kernel_memory_monitors": memory_monitors()}
+            "kernel_memory_monitors": memory_monitors(), "cpu_idle": cpu_idle()}
+
+
+def cpu_idle():
+    """How this machine's CPUs idle: the cpuidle driver and governor, CPU 0's idle states
+    (name, exit latency [us], times entered so far), and, with the ``haltpoll`` driver of a VM
+    guest, how long a vCPU polls before it halts (``guest_halt_poll_ns``; 0: it halts at once,
+    and its next wake-up waits for the hypervisor to run it again)."""
+    base = "/sys/devices/system/cpu/cpuidle"
+    states = "/sys/devices/system/cpu/cpu0/cpuidle"
+    names = sorted(name for name in os.listdir(states) if name.startswith("state")) if os.path.isdir(states) else []
+    return {"driver": _read(f"{base}/current_driver"), "governor": _read(f"{base}/current_governor_ro"),
+            "states": [{"name": _read(f"{states}/{name}/name"), "exit_latency_us": _read(f"{states}/{name}/latency"),
+                        "entered": _read(f"{states}/{name}/usage")} for name in names],
+            "guest_halt_poll_ns": _read("/sys/module/haltpoll/parameters/guest_halt_poll_ns")}
 
 
 #: The kernel's DAMON (data access monitoring) sysfs interface: one directory per monitor thread.
@@ -333,6 +389,30 @@ def ping_pong_rate(count, budget_s, waiting="executor", priorities=(0, 0)):
     return float(ping.stdout.strip().splitlines()[-1])
 
 
+def paced_ping_pong(duration_s):
+    """The bare rclpy ping-pong paced at 1 kHz for `duration_s` seconds: the ping at the
+    plant's SCHED_FIFO priority sends one message each millisecond and waits for its answer
+    until the next is due, the pong at the controller's answers each (both with ``mlockall``
+    and the nodes' way of waiting, the loop's message types and QoS). What the middleware and
+    this machine give any real-time loop of two rclpy processes: the floor for the real-time
+    run's missed deadlines and latency."""
+    python = ros_runtime.project_paths().venv_python
+    loadavg = load()
+    count = int(duration_s * 1000)
+    with ros_runtime.isolated_domain() as domain_id:
+        env = ros_runtime.ros_environment(domain_id)
+        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), "waitset", "0",
+                                 str(LOOP_PRIORITIES[1]), "lock"], env=env)
+        try:
+            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "paced_ping", str(count), "waitset", "0",
+                                   str(LOOP_PRIORITIES[0]), "lock"], env=env,
+                                  capture_output=True, text=True, timeout=duration_s + 120, check=True)
+        finally:
+            pong.terminate()
+            pong.wait(timeout=10)
+    return {**json.loads(ping.stdout.strip().splitlines()[-1]), "duration_s": duration_s, "load": loadavg}
+
+
 def process_cpu(pids):
     """``{name: (cpu_ns, runqueue_wait_ns, involuntary_switches)}`` summed over each process's
     threads (``/proc/<pid>/task/*/schedstat`` and ``status``)."""
@@ -422,7 +502,9 @@ def lockstep_rounds(args, bag_dir):
          target_met=min(ratios) >= 0.8 and statistics.median(ratios) >= 0.9)
 
 
-def realtime_run(duration_s, bag_dir, record=True):
+def realtime_run(duration_s, bag_dir, record=True, plant=None):
+    """One real-time run (`plant`: more plant node parameters); the plant's summary, the load
+    and the kernel memory monitors' CPU time meanwhile, and whether the targets were met."""
     from flutter_controller.launcher import run_scenario
     from flutter_sim.scenario import Scenario
 
@@ -431,9 +513,11 @@ def realtime_run(duration_s, bag_dir, record=True):
     monitor_before = memory_monitor_cpu()
     # a new directory per run: the sections make several
     bag = os.path.join(bag_dir, f"realtime_{len(os.listdir(bag_dir))}") if record else None
-    summary = run_scenario(scenario, bag, plant={"mode": "realtime"}, controller={"controller": "lqg"})
+    summary = run_scenario(scenario, bag, plant={"mode": "realtime", **(plant or {})},
+                           controller={"controller": "lqg"})
     monitor_cpu_ns, monitor_runs = (after - before for after, before in zip(memory_monitor_cpu(), monitor_before))
-    keys = ("steps", "missed_steps", "late_commands", "overruns", "latency_us", "wake_lateness_us", "miss_causes",
+    keys = ("steps", "missed_steps", "late_commands", "overruns", "latency_us", "wake_lateness_us", "send_lateness_us",
+            "miss_causes",
             "first_missed_steps", "gc_collections", "rss_growth_bytes", "python_block_growth", "realtime_setup",
             "loop_wall_s", "timeline_unix_s")
     result = {"duration_s": duration_s, "recorder": record, "load": loadavg, **{key: summary[key] for key in keys},
@@ -449,27 +533,29 @@ def realtime_run(duration_s, bag_dir, record=True):
 SENTINEL_LATE_NS = 200_000
 
 
-def start_timer_waits(duration_s, priority, domain_id):
-    """One process per CPU, pinned, waiting for the same 1 kHz deadlines at SCHED_FIFO
+def start_timer_waits(duration_s, priority, domain_id, idle_latency_us=-1, rate_hz=1000):
+    """One process per CPU, pinned, waiting for the same deadlines (`rate_hz`) at SCHED_FIFO
     `priority` (:data:`TIMER_FLOOR`) from 2 s from now (every process set up by then), for
-    `duration_s` seconds (0: until SIGTERM); (cpus, processes)."""
+    `duration_s` seconds (0: until SIGTERM), holding `idle_latency_us` (-1: no request,
+    :func:`flutter_sim.ros.realtime.request_idle_latency`); (cpus, processes)."""
     python = ros_runtime.project_paths().venv_python
     cpus = sorted(os.sched_getaffinity(0))
     start = time.monotonic_ns() + 2_000_000_000
     return cpus, [subprocess.Popen([python, "-c", TIMER_FLOOR, str(duration_s), str(cpu), str(start), str(priority),
-                                    str(SENTINEL_LATE_NS)],
+                                    str(SENTINEL_LATE_NS), str(idle_latency_us), str(round(1e9 / rate_hz))],
                                    env=ros_runtime.ros_environment(domain_id), stdout=subprocess.PIPE, text=True)
                   for cpu in cpus]
 
 
-def timer_floor(duration_s):
+def timer_floor(duration_s, idle_latency_us=-1):
     """A bare SCHED_FIFO 1 kHz wait on each CPU at once (one process pinned to each): how late
     this machine wakes any loop. The loop of plant and controller needs both CPUs within the
     same millisecond, so ``either_cpu_late_slots`` (1 ms slots in which the wake on at least one
-    CPU came over dt/2 late) is the floor to compare its missed deadlines with."""
+    CPU came over dt/2 late) is the floor to compare its missed deadlines with.
+    `idle_latency_us`: see :func:`start_timer_waits` (0: the idle CPUs poll meanwhile)."""
     loadavg = load()
     with ros_runtime.isolated_domain() as domain_id:
-        cpus, children = start_timer_waits(duration_s, 80, domain_id)
+        cpus, children = start_timer_waits(duration_s, 80, domain_id, idle_latency_us)
         results = [json.loads(child.communicate(timeout=duration_s + 60)[0]) for child in children]
     slots = set()
     per_cpu = {}
@@ -509,18 +595,57 @@ def attribute_misses(missed_steps, started_unix_ns, dt_ns, late_wakes):
     return result
 
 
-def sentinel_run(duration_s, bag_dir):
+def attribute_by_sentinel_rate(missed_steps, started_unix_ns, dt_ns, late_wakes, rate_hz):
+    """:func:`attribute_misses` from the wakes of sentinels at `rate_hz` and, taking every
+    second, fourth, ... wake alone, at `rate_hz` / 2, / 4, ... down to 1 kHz.
+
+    Parameters
+    ----------
+    late_wakes : list of (int, int, int)
+        (Unix time the wake was due [ns], lateness [ns], wake number from the sentinels' common
+        start) of every late wake, any CPU.
+    rate_hz : int
+        The sentinels' wakes per second, 1000 times a power of 2.
+
+    Returns
+    -------
+    dict
+        ``{rate_hz: attribute_misses(...)}`` from 1000 up to `rate_hz`.
+    """
+    by_rate = {}
+    rate = 1000
+    while rate <= rate_hz:
+        stride = rate_hz // rate
+        seen = [(due, late) for due, late, number in late_wakes if number % stride == 0]
+        by_rate[rate] = attribute_misses(missed_steps, started_unix_ns, dt_ns, seen)
+        rate *= 2
+    return by_rate
+
+
+#: Wakes per second of each sentinel (:func:`sentinel_run`). Faster sentinels see shorter
+#: stalls but load the loop: measured in 20 s runs, at 2 kHz 161 missed steps (33 explained,
+#: 24 by the 1 kHz half of the wakes), at 4 kHz 2,048 (12 explained of the 256 listed).
+SENTINEL_RATE_HZ = 1000
+
+
+def sentinel_run(duration_s, bag_dir, rate_hz=SENTINEL_RATE_HZ):
     """The real-time run with the recorder again, with a sentinel on every CPU: a process at
-    SCHED_FIFO 99, above every thread of ours, doing nothing but wake each millisecond. What
-    makes it late is what no priority can preempt: kernel code that does not reschedule (with
-    this kernel's ``preempt=none``, :func:`realtime_facts`, that is any process's system call
-    or page fault, the recorder's file writes included; a preemptible kernel would cut them
+    SCHED_FIFO 99, above every thread of ours, doing nothing but wake `rate_hz` times a second.
+    What makes it late is what no priority can preempt: kernel code that does not reschedule
+    (with this kernel's ``preempt=none``, :func:`realtime_facts`, that is any process's system
+    call or page fault, the recorder's file writes included; a preemptible kernel would cut them
     short), an idle vCPU's slow wake-up, the hypervisor. A missed step during which a sentinel
     woke over :data:`SENTINEL_LATE_NS` late is counted as the machine's
-    (:func:`attribute_misses`), the others as ours. The sentinels' own wakes (a few us each,
-    1 kHz per CPU) are a small extra load on the loop."""
+    (:func:`attribute_misses`), the others as ours.
+
+    A sentinel sees a stall only when one of its wakes falls due inside it: a 0.6 ms stall that
+    starts just after a wake goes unseen by a 1 kHz sentinel. So the attribution is also made
+    from every second, fourth, ... wake alone (``machine_explained_by_sentinel_rate_hz``, as
+    sentinels at 1 kHz, 2 kHz, ... would have seen the same run): a share explained that grows
+    with the rate says the misses left as ours are partly stalls between the wakes. The
+    sentinels' own wakes (a few us each) are a small extra load on the loop."""
     with ros_runtime.isolated_domain() as domain_id:
-        _, sentinels = start_timer_waits(0, 99, domain_id)
+        _, sentinels = start_timer_waits(0, 99, domain_id, rate_hz=rate_hz)
         try:
             time.sleep(2.5)   # the sentinels are waking before the graph starts
             result = realtime_run(duration_s, bag_dir)
@@ -530,9 +655,13 @@ def sentinel_run(duration_s, bag_dir):
         reports = [json.loads(sentinel.communicate(timeout=60)[0]) for sentinel in sentinels]
     late_wakes = [wake for report in reports for wake in report["late_wakes"]]
     started_ns = int(result["timeline_unix_s"]["started"] * 1e9)
-    attributed = attribute_misses(result["first_missed_steps"], started_ns, 1_000_000, late_wakes)
-    return {**result, "sentinel_late_wakes": len(late_wakes), "late_wake_threshold_us": SENTINEL_LATE_NS / 1e3,
+    by_rate = attribute_by_sentinel_rate(result["first_missed_steps"], started_ns, 1_000_000, late_wakes, rate_hz)
+    attributed = by_rate[rate_hz]
+    return {**result, "sentinel_rate_hz": rate_hz, "sentinel_late_wakes": len(late_wakes),
+            "late_wake_threshold_us": SENTINEL_LATE_NS / 1e3,
             "missed_steps_explained_by_the_machine": attributed["machine"], "missed_steps_ours": attributed["ours"],
+            "machine_explained_by_sentinel_rate_hz": {str(rate): len(value["machine"])
+                                                      for rate, value in by_rate.items()},
             "attributed_of_missed": f"{len(result['first_missed_steps'])} of {result['missed_steps']}"}
 
 
@@ -542,14 +671,22 @@ def realtime_sections(args, bag_dir):
         emit("realtime", **realtime_run(args.realtime_s, bag_dir))
     if args.realtime_bare_s > 0:
         emit("realtime", **realtime_run(args.realtime_bare_s, bag_dir, record=False))
+    if args.realtime_ping_pong_s > 0:
+        emit("realtime", ping_pong_1khz=paced_ping_pong(args.realtime_ping_pong_s))
     if args.timer_floor_s > 0:
         emit("realtime", timer_floor=timer_floor(args.timer_floor_s))
     if args.realtime_sentinel_s > 0:
-        emit("realtime", sentinels=sentinel_run(args.realtime_sentinel_s, bag_dir))
+        emit("realtime", sentinels=sentinel_run(args.realtime_sentinel_s, bag_dir, args.realtime_sentinel_hz))
     if args.realtime_monitor_paused_s > 0:
         with memory_monitors_paused() as done:
             result = realtime_run(args.realtime_monitor_paused_s, bag_dir) if done.startswith("paused") else None
         emit("realtime", kernel_memory_monitors_paused={"pausing": done, **(result or {})})
+    if args.realtime_idle_poll_s > 0:
+        # The CPUs' idle states are the machine's (``cpu_idle`` above): with a PM QoS request
+        # of 0 us held, an idle vCPU polls instead of halting (its wake then needs no host).
+        emit("realtime", idle_cpus_polling={
+            "timer_floor": timer_floor(args.realtime_idle_poll_s, idle_latency_us=0),
+            "run": realtime_run(args.realtime_idle_poll_s, bag_dir, plant={"realtime_idle_latency_us": 0})})
 
 
 FLUTTER = os.path.join(ROOT, "scripts", "flutter")
@@ -661,17 +798,27 @@ def main():
                         help="longest a ping-pong baseline runs before its rate is taken [s]")
     parser.add_argument("--realtime-s", type=float, default=60.0, help="real-time run with recorder [s] (0: skip)")
     parser.add_argument("--realtime-bare-s", type=float, default=20.0, help="real-time run without recorder [s]")
+    parser.add_argument("--realtime-ping-pong-s", type=float, default=20.0,
+                        help="bare rclpy ping-pong paced at 1 kHz, at the nodes' priorities [s] (0: skip)")
     parser.add_argument("--timer-floor-s", type=float, default=20.0, help="bare SCHED_FIFO 1 kHz wait loop [s]")
     parser.add_argument("--realtime-sentinel-s", type=float, default=20.0,
                         help="real-time run with the recorder and a SCHED_FIFO 99 sentinel per CPU [s] (0: skip)")
+    parser.add_argument("--realtime-sentinel-hz", type=int, default=SENTINEL_RATE_HZ,
+                        help="wakes per second of each sentinel (1000 times a power of 2)")
     parser.add_argument("--realtime-monitor-paused-s", type=float, default=0.0,
                         help="real-time run with the recorder while the kernel's DAMON memory monitors are "
                              "paused (root; restored after) [s] (0: skip)")
+    parser.add_argument("--realtime-idle-poll-s", type=float, default=0.0,
+                        help="timer floor and real-time run with the recorder while the idle CPUs poll "
+                             "(plant parameter realtime_idle_latency_us 0; root) [s] (0: skip)")
     parser.add_argument("--run-time-rounds", type=int, default=3, help="cold / up-graph pairs of one 1 s scenario")
     parser.add_argument("--recorder-messages", type=int, default=20000)
     parser.add_argument("--cpu-affinity", default=None,
                         help="lockstep: the nodes' cpu_affinity parameter (default: theirs, none)")
     args = parser.parse_args()
+    rate = args.realtime_sentinel_hz
+    if rate < 1000 or rate % 1000 or (rate // 1000) & (rate // 1000 - 1):
+        parser.error(f"--realtime-sentinel-hz must be 1000 times a power of 2, got {rate}")
     chosen = [name.strip() for name in args.sections.split(",") if name.strip()]
     unknown = [name for name in chosen if name not in SECTIONS]
     if unknown:
