@@ -67,9 +67,10 @@ def request_idle_latency(max_us, path=CPU_DMA_LATENCY):
     the latest when the process ends). 0: idle CPUs poll instead of halting.
 
     Why: on a VM a halted vCPU is the hypervisor's to schedule again, and waking it (a timer, a
-    message's wake-up) cost 37-57 us at the median and up to 1.9 ms here
-    (``bench/bench_graph.py``'s ``timer_floor``); a polling vCPU woke in 21-32 us. The price: the
-    machine's CPUs never idle while the request holds.
+    message's wake-up) cost 37-60 us at the median and up to 2.5 ms here
+    (``bench/bench_graph.py``'s ``timer_floor``); a polling vCPU woke in 19-34 us. The price: the
+    machine's CPUs never idle while the request holds. Whether the loop misses fewer deadlines
+    then depends on the machine: on this VM it did not reliably (README, "the floor under it").
 
     Parameters
     ----------
