@@ -37,7 +37,12 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    (waking ``--realtime-sentinel-hz`` times a second, 1 kHz); each missed step is the machine's
    when a sentinel, above every thread of ours, was held over 0.2 ms in that step
    (:func:`sentinel_run`; at 2 kHz or more also from every second, fourth, ... wake alone),
-   else ours. With ``--realtime-monitor-paused-s`` (root, default 0: off) the run with the recorder once more
+   else ours. Then ``traced``: ``--realtime-trace-s`` (20) seconds of the run with the recorder
+   under a kernel trace (ftrace: scheduler switches and wake-ups, timer interrupts; root), each
+   missed step with the delay that made it miss (:func:`attribute_by_trace`: the tick's timer
+   interrupt late, a loop thread woken onto an idle vCPU slow to wake, or onto a CPU held by
+   kernel code that did not yield, or queued behind the loop's own threads; a knock-on of the
+   step before; unexplained). With ``--realtime-monitor-paused-s`` (root, default 0: off) the run with the recorder once more
    while the DAMON monitors are paused (:func:`memory_monitors_paused`, restored after): their
    share of the misses. With ``--realtime-idle-poll-s`` (root, default 0: off) the timer floor
    and the run with the recorder once more while the idle CPUs poll instead of halting (a PM
@@ -61,6 +66,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -250,8 +256,6 @@ def realtime_facts():
     period of the project's DDS profile (Fast DDS's default is 3 s: then a writer learns of its
     readers' acknowledgements only every few hundred samples, and releasing them all at once
     holds the writer for milliseconds)."""
-    import re
-
     cmdline = (_read("/proc/cmdline") or "").split()
     preempt = next((word.split("=", 1)[1] for word in cmdline if word.startswith("preempt=")), None)
     # A regular expression, not an XML parser: the profile's comments hold "--", which Fast
@@ -665,6 +669,149 @@ def sentinel_run(duration_s, bag_dir, rate_hz=SENTINEL_RATE_HZ):
             "attributed_of_missed": f"{len(result['first_missed_steps'])} of {result['missed_steps']}"}
 
 
+#: The kernel's trace file system (ftrace), and the events :func:`trace_run` records.
+TRACEFS = "/sys/kernel/tracing"
+TRACE_EVENTS = ("sched/sched_switch", "sched/sched_waking", "irq_vectors/local_timer_entry")
+#: A delay over this [ns] in a missed step is one the machine imposed (see :func:`attribute_by_trace`).
+TRACE_DELAY_NS = 150_000
+_TRACE_LINE = re.compile(r"^\s*.+?-\d+\s+\[(\d+)\]\s+\S+\s+([\d.]+): (\w+): (.*)$")
+_SWITCH = re.compile(r"prev_comm=(.*?) prev_pid=\d+ prev_prio=(\d+) .*==> next_comm=.*? next_pid=(\d+)")
+_WAKING = re.compile(r"pid=(\d+) prio=(\d+) target_cpu=(\d+)")
+
+
+def parse_trace(lines):
+    """ftrace text lines (``trace_clock`` mono) as sorted tuples: ``("irq", t, cpu)``,
+    ``("waking", t, cpu, pid, prio, target_cpu)``, ``("switch", t, cpu, prev_comm, next_pid,
+    prev_prio)`` (t: monotonic ns; prio: the kernel's, 99 - p for SCHED_FIFO p, 100-139 for
+    normal tasks)."""
+    events = []
+    for line in lines:
+        match = _TRACE_LINE.match(line)
+        if not match:
+            continue
+        cpu, stamp, name, rest = int(match[1]), int(round(float(match[2]) * 1e9)), match[3], match[4]
+        if name == "local_timer_entry":
+            events.append(("irq", stamp, cpu))
+        elif name == "sched_waking" and (woken := _WAKING.search(rest)):
+            events.append(("waking", stamp, cpu, int(woken[1]), int(woken[2]), int(woken[3])))
+        elif name == "sched_switch" and (switch := _SWITCH.search(rest)):
+            events.append(("switch", stamp, cpu, switch[1], int(switch[3]), int(switch[2])))
+    events.sort(key=lambda event: event[1])
+    return events
+
+
+def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, delay_ns=TRACE_DELAY_NS):
+    """Why each missed step missed, from a kernel trace of the run (:func:`parse_trace`).
+
+    In step k (from ``started + k dt`` to its deadline) the largest of these delays names the
+    cause: the first timer interrupt after the step began, late by more than `delay_ns` (the
+    hypervisor delivered the loop's tick late: ``timer_interrupt_late``); a thread of the loop
+    (kernel priority in `loop_prios`) woken and not on a CPU within `delay_ns`, by what that
+    CPU ran until then: ``idle_cpu_slow_to_wake`` (the CPU was idle: a halted vCPU waits for
+    the hypervisor), ``our_threads`` (it queued behind the loop's own real-time threads), or
+    ``kernel:<name>``, a normal task or kernel thread that a real-time thread would preempt at
+    once in user space, so it held the CPU in kernel code that did not yield (the kernel is not
+    preemptible): the DAMON monitor ``kdamond``, a ``kworker``, the recorder's system calls
+    (``python``). No such delay: ``after_a_missed_step`` when step k-1 missed too
+    (the loop catching up), else ``unexplained``.
+
+    Returns
+    -------
+    dict
+        ``{step: (cause, delay_us)}``.
+    """
+    import bisect
+
+    stamps = [event[1] for event in events]
+    result = {}
+    for step in missed_steps:
+        begin, end = started_ns + step * dt_ns, started_ns + (step + 1) * dt_ns
+        window = events[bisect.bisect_left(stamps, begin - delay_ns):bisect.bisect_right(stamps, end)]
+        worst = ("unexplained", 0)
+        first_irq = next((event[1] for event in window if event[0] == "irq" and event[1] >= begin), None)
+        if first_irq is not None and first_irq - begin > delay_ns:
+            worst = ("timer_interrupt_late", first_irq - begin)
+        for index, event in enumerate(window):
+            if event[0] != "waking" or event[4] not in loop_prios or event[1] < begin - delay_ns:
+                continue
+            _, woken_ns, _, pid, _, target = event
+            start = bisect.bisect_right(stamps, woken_ns)
+            ran = next((other for other in events[start:bisect.bisect_right(stamps, end + 5 * dt_ns)]
+                        if other[0] == "switch" and other[4] == pid), None)
+            ran_ns = end if ran is None else min(ran[1], end)
+            if ran_ns - woken_ns <= max(delay_ns, worst[1]):
+                continue
+            if ran is None:  # not on a CPU by the deadline: what the target CPU ran meanwhile
+                ran = next((other for other in events[start:] if other[0] == "switch" and other[2] == target),
+                           ("switch", 0, target, "swapper", 0, 120))
+            held_by, held_prio = ran[3], ran[5]
+            if held_by.startswith("swapper"):
+                cause = "idle_cpu_slow_to_wake"
+            elif held_prio in loop_prios:
+                cause = "our_threads"
+            else:
+                cause = f"kernel:{held_by.split('/')[0].rstrip('.0123456789')}"
+            worst = (cause, ran_ns - woken_ns)
+        if worst[0] == "unexplained" and step - 1 in result:
+            worst = ("after_a_missed_step", 0)
+        result[step] = (worst[0], round(worst[1] / 1e3))
+    return result
+
+
+@contextlib.contextmanager
+def kernel_trace():
+    """Record :data:`TRACE_EVENTS` with the monotonic clock while inside; yields a list that
+    holds the trace's lines afterwards, or the reason it could not (a string: tracefs needs
+    root). The previous tracing state is left off and emptied."""
+    def write(name, value):
+        with open(os.path.join(TRACEFS, name), "w") as file:
+            file.write(value)
+
+    lines = []
+    try:
+        if not os.path.exists(os.path.join(TRACEFS, "trace")):
+            subprocess.run(["mount", "-t", "tracefs", "nodev", TRACEFS], check=True, capture_output=True)
+        write("tracing_on", "0")
+        write("trace", "")
+        write("trace_clock", "mono")
+        write("buffer_size_kb", "100000")
+        for event in TRACE_EVENTS:
+            write(f"events/{event}/enable", "1")
+    except (OSError, subprocess.CalledProcessError) as error:
+        yield f"unavailable: {getattr(error, 'strerror', None) or error}"
+        return
+    write("tracing_on", "1")
+    try:
+        yield lines
+    finally:
+        write("tracing_on", "0")
+        for event in TRACE_EVENTS:
+            write(f"events/{event}/enable", "0")
+        with open(os.path.join(TRACEFS, "trace")) as file:
+            lines.extend(file)
+        write("trace", "")
+
+
+def trace_run(duration_s, bag_dir):
+    """The real-time run with the recorder once more under a kernel trace: each missed step
+    with its cause (:func:`attribute_by_trace`), counted by cause."""
+    with kernel_trace() as lines:
+        if isinstance(lines, str):
+            return {"trace": lines}
+        result = realtime_run(duration_s, bag_dir)
+    monotonic_minus_wall_ns = time.monotonic_ns() - time.time_ns()
+    started_ns = int(result["timeline_unix_s"]["started"] * 1e9) + monotonic_minus_wall_ns
+    loop_prios = {99 - priority for priority in LOOP_PRIORITIES}   # SCHED_FIFO p runs at kernel prio 99 - p
+    causes = attribute_by_trace(parse_trace(lines), started_ns, 1_000_000, result["first_missed_steps"], loop_prios)
+    counts = {}
+    for cause, _ in causes.values():
+        counts[cause] = counts.get(cause, 0) + 1
+    return {"duration_s": duration_s, "load": result["load"], "missed_steps": result["missed_steps"],
+            "latency_us": result["latency_us"], "attributed_of_missed": f"{len(causes)} of {result['missed_steps']}",
+            "causes": counts, "trace_lines": len(lines),
+            "first_steps": {str(step): list(value) for step, value in list(causes.items())[:20]}}
+
+
 def realtime_sections(args, bag_dir):
     emit("realtime", **realtime_facts())
     if args.realtime_s > 0:
@@ -677,6 +824,8 @@ def realtime_sections(args, bag_dir):
         emit("realtime", timer_floor=timer_floor(args.timer_floor_s))
     if args.realtime_sentinel_s > 0:
         emit("realtime", sentinels=sentinel_run(args.realtime_sentinel_s, bag_dir, args.realtime_sentinel_hz))
+    if args.realtime_trace_s > 0:
+        emit("realtime", traced=trace_run(args.realtime_trace_s, bag_dir))
     if args.realtime_monitor_paused_s > 0:
         with memory_monitors_paused() as done:
             result = realtime_run(args.realtime_monitor_paused_s, bag_dir) if done.startswith("paused") else None
@@ -805,6 +954,9 @@ def main():
                         help="real-time run with the recorder and a SCHED_FIFO 99 sentinel per CPU [s] (0: skip)")
     parser.add_argument("--realtime-sentinel-hz", type=int, default=SENTINEL_RATE_HZ,
                         help="wakes per second of each sentinel (1000 times a power of 2)")
+    parser.add_argument("--realtime-trace-s", type=float, default=20.0,
+                        help="real-time run with the recorder under a kernel trace, each miss with its cause "
+                             "(root: tracefs) [s] (0: skip)")
     parser.add_argument("--realtime-monitor-paused-s", type=float, default=0.0,
                         help="real-time run with the recorder while the kernel's DAMON memory monitors are "
                              "paused (root; restored after) [s] (0: skip)")

@@ -39,3 +39,38 @@ def test_slower_sentinels_see_only_their_own_wakes_of_the_same_run():
     assert result[2000] == {"machine": [7, 10], "ours": [5, 12]}
     assert result[1000] == {"machine": [10], "ours": [5, 7, 12]}
     assert sorted(by_rate([5], started, ms, wakes, 1000)) == [1000]
+
+
+def test_a_kernel_trace_names_what_delayed_each_missed_step():
+    bench = _bench()
+    lines = [
+        # step 0 (0-1 ms): the loop's tick interrupt 0.3 ms late
+        "  <idle>-0  [000] d.h1. 10.000300: local_timer_entry: vector=236",
+        # step 1: a loop thread (kernel prio 19) woken onto CPU 1, on it 0.4 ms later after kdamond
+        "  python-7  [000] d..2. 10.001100: sched_waking: comm=dds.shm.1 pid=8 prio=19 target_cpu=001",
+        "  kdamond.0-350 [001] d..2. 10.001500: sched_switch: prev_comm=kdamond.0 prev_pid=350 prev_prio=120 "
+        "prev_state=R+ ==> next_comm=dds.shm.1 next_pid=8 next_prio=19",
+        # step 2: a loop thread woken onto an idle CPU that never runs it before the deadline
+        "  python-7  [000] d..2. 10.002100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
+        "  <idle>-0  [001] d..2. 10.003300: sched_switch: prev_comm=swapper/1 prev_pid=0 prev_prio=120 "
+        "prev_state=R ==> next_comm=python next_pid=9 next_prio=29",
+        # step 5: a thread of the recorder (prio 120, not the loop's) waits long: not a cause
+        "  python-7  [000] d..2. 10.005100: sched_waking: comm=python pid=5 prio=120 target_cpu=001",
+        "  python-7  [001] d..2. 10.005900: sched_switch: prev_comm=python prev_pid=7 prev_prio=19 "
+        "prev_state=S ==> next_comm=python next_pid=5 next_prio=120",
+        # step 6: behind the plant's own thread (prio 19); step 7: behind the recorder in a system call
+        "  python-7  [000] d..2. 10.006100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
+        "  python-4  [001] d..2. 10.006600: sched_switch: prev_comm=python prev_pid=4 prev_prio=19 "
+        "prev_state=S ==> next_comm=python next_pid=9 next_prio=29",
+        "  python-7  [000] d..2. 10.007100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
+        "  python-3  [001] d..2. 10.007300: sched_switch: prev_comm=python prev_pid=3 prev_prio=120 "
+        "prev_state=R+ ==> next_comm=python next_pid=9 next_prio=29",
+        "not a trace line",
+    ]
+    events = bench.parse_trace(lines)
+    assert [event[0] for event in events] == ["irq"] + ["waking", "switch"] * 5
+    started, ms = 10_000_000_000, 1_000_000
+    causes = bench.attribute_by_trace(events, started, ms, [0, 1, 2, 3, 5, 6, 7], loop_prios={19, 29})
+    assert causes == {0: ("timer_interrupt_late", 300), 1: ("kernel:kdamond", 400),
+                      2: ("idle_cpu_slow_to_wake", 900), 3: ("after_a_missed_step", 0), 5: ("unexplained", 0),
+                      6: ("our_threads", 500), 7: ("kernel:python", 200)}
