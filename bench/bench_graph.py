@@ -63,6 +63,7 @@ flutter_sim.ros_runtime .venv/bin/python bench/bench_graph.py [--sections run_ti
 [--steps 3000] [--rounds 5] [--realtime-s 60]``. Uses isolated ROS domains like everything else.
 """
 import argparse
+import bisect
 import contextlib
 import json
 import os
@@ -720,8 +721,6 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
     dict
         ``{step: (cause, delay_us)}``.
     """
-    import bisect
-
     stamps = [event[1] for event in events]
     result = {}
     for step in missed_steps:
@@ -731,7 +730,7 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
         first_irq = next((event[1] for event in window if event[0] == "irq" and event[1] >= begin), None)
         if first_irq is not None and first_irq - begin > delay_ns:
             worst = ("timer_interrupt_late", first_irq - begin)
-        for index, event in enumerate(window):
+        for event in window:
             if event[0] != "waking" or event[4] not in loop_prios or event[1] < begin - delay_ns:
                 continue
             _, woken_ns, _, pid, _, target = event
@@ -762,7 +761,7 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
 def kernel_trace():
     """Record :data:`TRACE_EVENTS` with the monotonic clock while inside; yields a list that
     holds the trace's lines afterwards, or the reason it could not (a string: tracefs needs
-    root). The previous tracing state is left off and emptied."""
+    root). Tracing is left off and emptied, its buffer at its size before."""
     def write(name, value):
         with open(os.path.join(TRACEFS, name), "w") as file:
             file.write(value)
@@ -771,6 +770,7 @@ def kernel_trace():
     try:
         if not os.path.exists(os.path.join(TRACEFS, "trace")):
             subprocess.run(["mount", "-t", "tracefs", "nodev", TRACEFS], check=True, capture_output=True)
+        buffer_kb = _read(os.path.join(TRACEFS, "buffer_size_kb"))
         write("tracing_on", "0")
         write("trace", "")
         write("trace_clock", "mono")
@@ -790,6 +790,7 @@ def kernel_trace():
         with open(os.path.join(TRACEFS, "trace")) as file:
             lines.extend(file)
         write("trace", "")
+        write("buffer_size_kb", buffer_kb.split()[0])   # e.g. "1408 (expanded: 100000)"
 
 
 def trace_run(duration_s, bag_dir):
