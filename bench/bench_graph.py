@@ -676,15 +676,15 @@ TRACE_EVENTS = ("sched/sched_switch", "sched/sched_waking", "irq_vectors/local_t
 #: A delay over this [ns] in a missed step is one the machine imposed (see :func:`attribute_by_trace`).
 TRACE_DELAY_NS = 150_000
 _TRACE_LINE = re.compile(r"^\s*.+?-\d+\s+\[(\d+)\]\s+\S+\s+([\d.]+): (\w+): (.*)$")
-_SWITCH = re.compile(r"prev_comm=(.*?) prev_pid=\d+ prev_prio=(\d+) .*==> next_comm=.*? next_pid=(\d+)")
+_SWITCH = re.compile(r"prev_comm=(.*?) prev_pid=\d+ prev_prio=(\d+) .*==> next_comm=(.*?) next_pid=(\d+) next_prio=(\d+)")
 _WAKING = re.compile(r"pid=(\d+) prio=(\d+) target_cpu=(\d+)")
 
 
 def parse_trace(lines):
     """ftrace text lines (``trace_clock`` mono) as sorted tuples: ``("irq", t, cpu)``,
     ``("waking", t, cpu, pid, prio, target_cpu)``, ``("switch", t, cpu, prev_comm, next_pid,
-    prev_prio)`` (t: monotonic ns; prio: the kernel's, 99 - p for SCHED_FIFO p, 100-139 for
-    normal tasks)."""
+    next_comm, next_prio)`` (t: monotonic ns; prio: the kernel's, 99 - p for SCHED_FIFO p,
+    100-139 for normal tasks)."""
     events = []
     for line in lines:
         match = _TRACE_LINE.match(line)
@@ -696,9 +696,30 @@ def parse_trace(lines):
         elif name == "sched_waking" and (woken := _WAKING.search(rest)):
             events.append(("waking", stamp, cpu, int(woken[1]), int(woken[2]), int(woken[3])))
         elif name == "sched_switch" and (switch := _SWITCH.search(rest)):
-            events.append(("switch", stamp, cpu, switch[1], int(switch[3]), int(switch[2])))
+            events.append(("switch", stamp, cpu, switch[1], int(switch[4]), switch[3], int(switch[5])))
     events.sort(key=lambda event: event[1])
     return events
+
+
+def cpu_occupant(events, index, cpu, begin_ns, end_ns):
+    """(comm, kernel priority) of the task that ran longest on `cpu` from `begin_ns` to
+    `end_ns`, from the trace `events` (:func:`parse_trace`; `index`: the position of the first
+    event after `begin_ns`); ``("swapper", 120)`` is the idle task."""
+    current = ("swapper", 120)
+    for before in range(index - 1, -1, -1):   # what ran on the CPU when the interval began
+        event = events[before]
+        if event[0] == "switch" and event[2] == cpu:
+            current = (event[5], event[6])
+            break
+    held, since = {}, begin_ns
+    for event in events[index:]:
+        if event[1] >= end_ns:
+            break
+        if event[0] == "switch" and event[2] == cpu:
+            held[current] = held.get(current, 0) + event[1] - since
+            current, since = (event[5], event[6]), event[1]
+    held[current] = held.get(current, 0) + end_ns - since
+    return max(held, key=held.get)
 
 
 def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, delay_ns=TRACE_DELAY_NS):
@@ -707,12 +728,12 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
     In step k (from ``started + k dt`` to its deadline) the largest of these delays names the
     cause: the first timer interrupt after the step began, late by more than `delay_ns` (the
     hypervisor delivered the loop's tick late: ``timer_interrupt_late``); a thread of the loop
-    (kernel priority in `loop_prios`) woken and not on a CPU within `delay_ns`, by what that
-    CPU ran until then: ``idle_cpu_slow_to_wake`` (the CPU was idle: a halted vCPU waits for
-    the hypervisor), ``our_threads`` (it queued behind the loop's own real-time threads), or
-    ``kernel:<name>``, a normal task or kernel thread that a real-time thread would preempt at
-    once in user space, so it held the CPU in kernel code that did not yield (the kernel is not
-    preemptible): the DAMON monitor ``kdamond``, a ``kworker``, the recorder's system calls
+    (kernel priority in `loop_prios`) woken and not on a CPU within `delay_ns`, by what the CPU
+    it ran on (or was woken onto) ran for most of the wait (:func:`cpu_occupant`):
+    ``idle_cpu_slow_to_wake`` (nothing: a halted vCPU waits for the hypervisor), ``our_threads`` (one of the loop's own real-time threads),
+    or ``kernel:<name>``, a normal task or kernel thread that a real-time thread would preempt
+    at once in user space, so it held the CPU in kernel code that did not yield (the kernel is
+    not preemptible): the DAMON monitor ``kdamond``, a ``kworker``, the recorder's system calls
     (``python``). No such delay: ``after_a_missed_step`` when step k-1 missed too
     (the loop catching up), else ``unexplained``.
 
@@ -740,10 +761,8 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
             ran_ns = end if ran is None else min(ran[1], end)
             if ran_ns - woken_ns <= max(delay_ns, worst[1]):
                 continue
-            if ran is None:  # not on a CPU by the deadline: what the target CPU ran meanwhile
-                ran = next((other for other in events[start:] if other[0] == "switch" and other[2] == target),
-                           ("switch", 0, target, "swapper", 0, 120))
-            held_by, held_prio = ran[3], ran[5]
+            # What the target CPU was running when the thread was woken: its last switch before.
+            held_by, held_prio = cpu_occupant(events, start, ran[2] if ran else target, woken_ns, ran_ns)
             if held_by.startswith("swapper"):
                 cause = "idle_cpu_slow_to_wake"
             elif held_prio in loop_prios:

@@ -43,34 +43,48 @@ def test_slower_sentinels_see_only_their_own_wakes_of_the_same_run():
 
 def test_a_kernel_trace_names_what_delayed_each_missed_step():
     bench = _bench()
+
+    def switch(cpu, at, prev, prev_prio, nxt, next_pid, next_prio):
+        return (f"  {prev}-1  [00{cpu}] d..2. {at}: sched_switch: prev_comm={prev} prev_pid=1 prev_prio={prev_prio} "
+                f"prev_state=S ==> next_comm={nxt} next_pid={next_pid} next_prio={next_prio}")
+
+    def waking(at, comm, pid, prio, cpu):
+        return f"  python-7  [000] d..2. {at}: sched_waking: comm={comm} pid={pid} prio={prio} target_cpu=00{cpu}"
+
     lines = [
         # step 0 (0-1 ms): the loop's tick interrupt 0.3 ms late
         "  <idle>-0  [000] d.h1. 10.000300: local_timer_entry: vector=236",
-        # step 1: a loop thread (kernel prio 19) woken onto CPU 1, on it 0.4 ms later after kdamond
-        "  python-7  [000] d..2. 10.001100: sched_waking: comm=dds.shm.1 pid=8 prio=19 target_cpu=001",
-        "  kdamond.0-350 [001] d..2. 10.001500: sched_switch: prev_comm=kdamond.0 prev_pid=350 prev_prio=120 "
-        "prev_state=R+ ==> next_comm=dds.shm.1 next_pid=8 next_prio=19",
-        # step 2: a loop thread woken onto an idle CPU that never runs it before the deadline
-        "  python-7  [000] d..2. 10.002100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
-        "  <idle>-0  [001] d..2. 10.003300: sched_switch: prev_comm=swapper/1 prev_pid=0 prev_prio=120 "
-        "prev_state=R ==> next_comm=python next_pid=9 next_prio=29",
+        # step 1: a loop thread (kernel prio 19) woken onto CPU 1 while kdamond runs there, on it 0.4 ms later
+        switch(1, "10.000900", "swapper/1", 120, "kdamond.0", 350, 120),
+        waking("10.001100", "dds.shm.1", 8, 19, 1),
+        switch(1, "10.001500", "kdamond.0", 120, "dds.shm.1", 8, 19),
+        # step 2: a loop thread woken onto an idle CPU that runs it only after the deadline
+        switch(1, "10.001600", "dds.shm.1", 19, "swapper/1", 0, 120),
+        waking("10.002100", "python", 9, 29, 1),
+        switch(1, "10.003300", "swapper/1", 120, "python", 9, 29),
         # step 5: a thread of the recorder (prio 120, not the loop's) waits long: not a cause
-        "  python-7  [000] d..2. 10.005100: sched_waking: comm=python pid=5 prio=120 target_cpu=001",
-        "  python-7  [001] d..2. 10.005900: sched_switch: prev_comm=python prev_pid=7 prev_prio=19 "
-        "prev_state=S ==> next_comm=python next_pid=5 next_prio=120",
+        switch(1, "10.005000", "python", 29, "python", 4, 19),
+        waking("10.005100", "python", 5, 120, 1),
+        switch(1, "10.005900", "python", 19, "python", 5, 120),
         # step 6: behind the plant's own thread (prio 19); step 7: behind the recorder in a system call
-        "  python-7  [000] d..2. 10.006100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
-        "  python-4  [001] d..2. 10.006600: sched_switch: prev_comm=python prev_pid=4 prev_prio=19 "
-        "prev_state=S ==> next_comm=python next_pid=9 next_prio=29",
-        "  python-7  [000] d..2. 10.007100: sched_waking: comm=python pid=9 prio=29 target_cpu=001",
-        "  python-3  [001] d..2. 10.007300: sched_switch: prev_comm=python prev_pid=3 prev_prio=120 "
-        "prev_state=R+ ==> next_comm=python next_pid=9 next_prio=29",
+        switch(1, "10.006000", "python", 120, "python", 4, 19),
+        waking("10.006100", "python", 9, 29, 1),
+        switch(1, "10.006600", "python", 19, "python", 9, 29),
+        switch(1, "10.007000", "python", 29, "python", 3, 120),
+        waking("10.007100", "python", 9, 29, 1),
+        switch(1, "10.007300", "python", 120, "python", 9, 29),
+        # step 8: woken while the plant's thread ran, which then slept; the idle CPU ran it 0.65 ms later
+        switch(1, "10.008000", "python", 120, "python", 4, 19),
+        waking("10.008100", "python", 9, 29, 1),
+        switch(1, "10.008150", "python", 19, "swapper/1", 0, 120),
+        switch(1, "10.008800", "swapper/1", 120, "python", 9, 29),
         "not a trace line",
     ]
     events = bench.parse_trace(lines)
-    assert [event[0] for event in events] == ["irq"] + ["waking", "switch"] * 5
+    assert len(events) == len(lines) - 1 and events[0] == ("irq", 10_000_300_000, 0)
+    assert events[1] == ("switch", 10_000_900_000, 1, "swapper/1", 350, "kdamond.0", 120)
     started, ms = 10_000_000_000, 1_000_000
-    causes = bench.attribute_by_trace(events, started, ms, [0, 1, 2, 3, 5, 6, 7], loop_prios={19, 29})
+    causes = bench.attribute_by_trace(events, started, ms, [0, 1, 2, 3, 5, 6, 7, 8], loop_prios={19, 29})
     assert causes == {0: ("timer_interrupt_late", 300), 1: ("kernel:kdamond", 400),
                       2: ("idle_cpu_slow_to_wake", 900), 3: ("after_a_missed_step", 0), 5: ("unexplained", 0),
-                      6: ("our_threads", 500), 7: ("kernel:python", 200)}
+                      6: ("our_threads", 500), 7: ("kernel:python", 200), 8: ("idle_cpu_slow_to_wake", 700)}
