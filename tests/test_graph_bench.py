@@ -51,31 +51,27 @@ def test_a_kernel_trace_names_what_delayed_each_missed_step():
     def waking(at, comm, pid, prio, cpu):
         return f"  python-7  [000] d..2. {at}: sched_waking: comm={comm} pid={pid} prio={prio} target_cpu=00{cpu}"
 
+    def held(holder, holder_pid, holder_prio, on_ms, woken_ms, ran_ms, pid=9, prio=29, comm="python"):
+        """CPU 1 runs `holder` from on_ms; thread `pid` is woken onto it at woken_ms, runs at ran_ms."""
+        return [
+            switch(1, f"{10 + on_ms / 1000:.6f}", "swapper/1", 120, holder, holder_pid, holder_prio),
+            waking(f"{10 + woken_ms / 1000:.6f}", comm, pid, prio, 1),
+            switch(1, f"{10 + ran_ms / 1000:.6f}", holder, holder_prio, comm, pid, prio)]
+
     lines = [
         # step 0 (0-1 ms): the loop's tick interrupt 0.3 ms late
         "  <idle>-0  [000] d.h1. 10.000300: local_timer_entry: vector=236",
         # step 1: a loop thread (kernel prio 19) woken onto CPU 1 while kdamond runs there, on it 0.4 ms later
-        switch(1, "10.000900", "swapper/1", 120, "kdamond.0", 350, 120),
-        waking("10.001100", "dds.shm.1", 8, 19, 1),
-        switch(1, "10.001500", "kdamond.0", 120, "dds.shm.1", 8, 19),
+        *held("kdamond.0", 350, 120, 0.9, 1.1, 1.5, pid=8, prio=19, comm="dds.shm.1"),
         # step 2: a loop thread woken onto an idle CPU that runs it only after the deadline
-        switch(1, "10.001600", "dds.shm.1", 19, "swapper/1", 0, 120),
-        waking("10.002100", "python", 9, 29, 1),
-        switch(1, "10.003300", "swapper/1", 120, "python", 9, 29),
+        *held("swapper/1", 0, 120, 1.6, 2.1, 3.3),
         # step 5: a thread of the recorder (prio 120, not the loop's) waits long: not a cause
-        switch(1, "10.005000", "python", 29, "python", 4, 19),
-        waking("10.005100", "python", 5, 120, 1),
-        switch(1, "10.005900", "python", 19, "python", 5, 120),
+        *held("python", 4, 19, 5.0, 5.1, 5.9, pid=5, prio=120),
         # step 6: behind the plant's own thread (prio 19); step 7: behind the recorder in a system call
-        switch(1, "10.006000", "python", 120, "python", 4, 19),
-        waking("10.006100", "python", 9, 29, 1),
-        switch(1, "10.006600", "python", 19, "python", 9, 29),
-        switch(1, "10.007000", "python", 29, "python", 3, 120),
-        waking("10.007100", "python", 9, 29, 1),
-        switch(1, "10.007300", "python", 120, "python", 9, 29),
+        *held("python", 4, 19, 6.0, 6.1, 6.6),
+        *held("python", 3, 120, 7.0, 7.1, 7.3),
         # step 8: woken while the plant's thread ran, which then slept; the idle CPU ran it 0.65 ms later
-        switch(1, "10.008000", "python", 120, "python", 4, 19),
-        waking("10.008100", "python", 9, 29, 1),
+        *held("python", 4, 19, 8.0, 8.1, 8.8)[:2],
         switch(1, "10.008150", "python", 19, "swapper/1", 0, 120),
         switch(1, "10.008800", "swapper/1", 120, "python", 9, 29),
         "not a trace line",
