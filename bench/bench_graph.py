@@ -64,6 +64,7 @@ flutter_sim.ros_runtime .venv/bin/python bench/bench_graph.py [--sections run_ti
 """
 import argparse
 import bisect
+import collections
 import contextlib
 import json
 import os
@@ -379,19 +380,26 @@ def ping_pong_rate(count, budget_s, waiting="executor", priorities=(0, 0)):
     `priorities`: SCHED_FIFO priorities of the ping and the pong process (0: the default policy),
     set as the lock-step graph's plant and controller set theirs.
     """
+    return float(run_ping_pong("ping", count, waiting, budget_s, priorities, timeout_s=600))
+
+
+def run_ping_pong(ping_role, count, waiting, budget_s, priorities, lock_memory=False, timeout_s=600):
+    """One bare ping-pong (:data:`PING_PONG_ROLE`): a pong process, then `ping_role` (``ping`` or
+    ``paced_ping``) to its end, on an isolated domain; the ping's last output line."""
     python = ros_runtime.project_paths().venv_python
+    tail = ["lock"] if lock_memory else []
     with ros_runtime.isolated_domain() as domain_id:
         env = ros_runtime.ros_environment(domain_id)
         pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), waiting, str(budget_s),
-                                 str(priorities[1])], env=env)
+                                 str(priorities[1]), *tail], env=env)
         try:
-            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "ping", str(count), waiting, str(budget_s),
-                                   str(priorities[0])], env=env,
-                                  capture_output=True, text=True, timeout=600, check=True)
+            ping = subprocess.run([python, "-c", PING_PONG_ROLE, ping_role, str(count), waiting, str(budget_s),
+                                   str(priorities[0]), *tail], env=env,
+                                  capture_output=True, text=True, timeout=timeout_s, check=True)
         finally:
             pong.terminate()
             pong.wait(timeout=10)
-    return float(ping.stdout.strip().splitlines()[-1])
+    return ping.stdout.strip().splitlines()[-1]
 
 
 def paced_ping_pong(duration_s):
@@ -401,21 +409,10 @@ def paced_ping_pong(duration_s):
     and the nodes' way of waiting, the loop's message types and QoS). What the middleware and
     this machine give any real-time loop of two rclpy processes: the floor for the real-time
     run's missed deadlines and latency."""
-    python = ros_runtime.project_paths().venv_python
     loadavg = load()
-    count = int(duration_s * 1000)
-    with ros_runtime.isolated_domain() as domain_id:
-        env = ros_runtime.ros_environment(domain_id)
-        pong = subprocess.Popen([python, "-c", PING_PONG_ROLE, "pong", str(count), "waitset", "0",
-                                 str(LOOP_PRIORITIES[1]), "lock"], env=env)
-        try:
-            ping = subprocess.run([python, "-c", PING_PONG_ROLE, "paced_ping", str(count), "waitset", "0",
-                                   str(LOOP_PRIORITIES[0]), "lock"], env=env,
-                                  capture_output=True, text=True, timeout=duration_s + 120, check=True)
-        finally:
-            pong.terminate()
-            pong.wait(timeout=10)
-    return {**json.loads(ping.stdout.strip().splitlines()[-1]), "duration_s": duration_s, "load": loadavg}
+    line = run_ping_pong("paced_ping", int(duration_s * 1000), "waitset", 0, LOOP_PRIORITIES, lock_memory=True,
+                         timeout_s=duration_s + 120)
+    return {**json.loads(line), "duration_s": duration_s, "load": loadavg}
 
 
 def process_cpu(pids):
@@ -752,7 +749,7 @@ def attribute_by_trace(events, started_ns, dt_ns, missed_steps, loop_prios, dela
         if first_irq is not None and first_irq - begin > delay_ns:
             worst = ("timer_interrupt_late", first_irq - begin)
         for event in window:
-            if event[0] != "waking" or event[4] not in loop_prios or event[1] < begin - delay_ns:
+            if event[0] != "waking" or event[4] not in loop_prios:
                 continue
             _, woken_ns, _, pid, _, target = event
             start = bisect.bisect_right(stamps, woken_ns)
@@ -823,9 +820,7 @@ def trace_run(duration_s, bag_dir):
     started_ns = int(result["timeline_unix_s"]["started"] * 1e9) + monotonic_minus_wall_ns
     loop_prios = {99 - priority for priority in LOOP_PRIORITIES}   # SCHED_FIFO p runs at kernel prio 99 - p
     causes = attribute_by_trace(parse_trace(lines), started_ns, 1_000_000, result["first_missed_steps"], loop_prios)
-    counts = {}
-    for cause, _ in causes.values():
-        counts[cause] = counts.get(cause, 0) + 1
+    counts = dict(collections.Counter(cause for cause, _ in causes.values()))
     return {"duration_s": duration_s, "load": result["load"], "missed_steps": result["missed_steps"],
             "latency_us": result["latency_us"], "attributed_of_missed": f"{len(causes)} of {result['missed_steps']}",
             "causes": counts, "trace_lines": len(lines),

@@ -162,8 +162,7 @@ class PlantNode(Node):
         self.k = 0                      # step whose measurement is out, awaiting its command
         self.run_started = False        # the current run's start event and measurement 0 are out
         self.state_pending = False      # real time: step k's state goes out once it is answered
-        self.stepped_ahead = False      # real time: the plant is at k+1 already (step k answered)
-        self.next_measurement = None    # ... and this is step k+1's measurement (None: the end)
+        self.ahead = None               # real time, stepped to k+1 already: (k+1's measurement or None at the end,)
         self.ended = False
         self.loop_wall_ns = 0           # time spent stepping (playing or stepping by service)
         self._loop_time_from_ns = None
@@ -352,15 +351,14 @@ class PlantNode(Node):
         for the deadline, and at the deadline only sends step k+1's measurement: the step's
         model and noise are off the loop's critical path (the summary's ``send_lateness_us``
         fell by about 55 us at the median)."""
-        if not self.stepped_ahead:
-            self.next_measurement = self.step_plant()
-            self.stepped_ahead = True
+        if self.ahead is None:
+            self.ahead = (self.step_plant(),)
 
     def advance(self):
         """Apply the held command over [k, k+1] (unless :meth:`step_ahead` did); publish step
         k+1 or end the scenario."""
-        measured = self.next_measurement if self.stepped_ahead else self.step_plant()
-        self.stepped_ahead, self.next_measurement = False, None
+        measured = self.step_plant() if self.ahead is None else self.ahead[0]
+        self.ahead = None
         self.k += 1
         if self.k == 1000:
             self.rss_after_start, self.blocks_after_start = _memory_sample()
@@ -725,7 +723,7 @@ class PlantNode(Node):
         self.k = 0
         self.run_started = False
         self.state_pending = False
-        self.stepped_ahead, self.next_measurement = False, None
+        self.ahead = None
         self.ended = False
         if announce:
             self.publish_event(topics.EVENT_RESET, 0, "step=0")
