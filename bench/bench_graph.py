@@ -28,7 +28,8 @@ shared: numbers measured under load say so). ``--sections`` runs some of them (d
    share is the difference), ``ping_pong_1khz``: the bare rclpy ping-pong paced at 1 kHz for
    ``--realtime-ping-pong-s`` (20) seconds, at the nodes' priorities with ``mlockall``, its
    missed answers and round-trip latency (:func:`paced_ping_pong`: what any two-process rclpy
-   loop gets from the middleware and this machine), and ``timer_floor``: one process per CPU,
+   loop gets from the middleware and this machine) and the runs' ratios to it (missed per
+   second, p99 latency; :func:`ratios_to_ping_pong`), and ``timer_floor``: one process per CPU,
    at the same time, doing nothing but a SCHED_FIFO 1 kHz deadline wait for
    ``--timer-floor-s`` seconds, i.e. the wake-up lateness this machine (kernel, hypervisor,
    other load) imposes on any loop, ours or not; ``either_cpu_late_slots`` counts the
@@ -827,14 +828,30 @@ def trace_run(duration_s, bag_dir):
             "first_steps": {str(step): list(value) for step, value in list(causes.items())[:20]}}
 
 
+def ratios_to_ping_pong(runs, floor):
+    """Each real-time run (:func:`realtime_run`) against the 1 kHz ping-pong of the same bench
+    run (:func:`paced_ping_pong`): missed deadlines per second and p99 latency, as ratios
+    (None where the ping-pong missed nothing or a latency is missing)."""
+    floor_per_s = floor["missed"] / floor["duration_s"]
+    floor_p99 = floor["latency_us"]["p99"]
+    return {"with_recorder" if run["recorder"] else "without_recorder": {
+        "missed_per_s_ratio": (run["missed_steps"] / run["duration_s"]) / floor_per_s if floor_per_s else None,
+        "p99_latency_ratio": run["latency_us"]["p99"] / floor_p99
+        if floor_p99 and run["latency_us"]["p99"] is not None else None} for run in runs}
+
+
 def realtime_sections(args, bag_dir):
     emit("realtime", **realtime_facts())
+    runs = []
     if args.realtime_s > 0:
-        emit("realtime", **realtime_run(args.realtime_s, bag_dir))
+        runs.append(realtime_run(args.realtime_s, bag_dir))
+        emit("realtime", **runs[-1])
     if args.realtime_bare_s > 0:
-        emit("realtime", **realtime_run(args.realtime_bare_s, bag_dir, record=False))
+        runs.append(realtime_run(args.realtime_bare_s, bag_dir, record=False))
+        emit("realtime", **runs[-1])
     if args.realtime_ping_pong_s > 0:
-        emit("realtime", ping_pong_1khz=paced_ping_pong(args.realtime_ping_pong_s))
+        floor = paced_ping_pong(args.realtime_ping_pong_s)
+        emit("realtime", ping_pong_1khz=floor, ratios_to_ping_pong_1khz=ratios_to_ping_pong(runs, floor))
     if args.timer_floor_s > 0:
         emit("realtime", timer_floor=timer_floor(args.timer_floor_s))
     if args.realtime_sentinel_s > 0:

@@ -84,3 +84,13 @@ def test_a_kernel_trace_names_what_delayed_each_missed_step():
     assert causes == {0: ("timer_interrupt_late", 300), 1: ("kernel:kdamond", 400),
                       2: ("idle_cpu_slow_to_wake", 900), 3: ("after_a_missed_step", 0), 5: ("unexplained", 0),
                       6: ("our_threads", 500), 7: ("kernel:python", 200), 8: ("idle_cpu_slow_to_wake", 700)}
+
+
+def test_real_time_runs_are_compared_with_the_ping_pong_per_second():
+    ratios = _bench().ratios_to_ping_pong
+    floor = {"missed": 10, "duration_s": 20.0, "latency_us": {"p99": 500.0}}
+    runs = [{"recorder": True, "missed_steps": 60, "duration_s": 60.0, "latency_us": {"p99": 750.0}},
+            {"recorder": False, "missed_steps": 5, "duration_s": 20.0, "latency_us": {"p99": None}}]
+    assert ratios(runs, floor) == {"with_recorder": {"missed_per_s_ratio": 2.0, "p99_latency_ratio": 1.5},
+                                   "without_recorder": {"missed_per_s_ratio": 0.5, "p99_latency_ratio": None}}
+    assert ratios(runs[:1], dict(floor, missed=0))["with_recorder"]["missed_per_s_ratio"] is None
